@@ -75,12 +75,10 @@ fn u238_lithium_dedx_and_range_within_1_percent_of_catima() {
     dedx_and_range("lithium");
 }
 
-/// Known miss (reported, not hidden): dE/dx is within 0.55% over 100–2000 MeV/u, but the
-/// range is −2.7% at 100 MeV/u and −1.3% at 200 MeV/u (−0.83% at 300): the stopping below
-/// ~30 MeV/u in a heavy target (heavy-ion scaling of the unit-charge Bethe formula) is
-/// 3–28% higher than CATIMA's SRIM-based low-energy data. Run with `--ignored`.
+/// The range at 100 MeV/u integrates the stopping below it: in tungsten it holds only with
+/// the ATIMA form of the Barkas term, the ZBL effective charge below 30 MeV/u and the
+/// heavy-ion scaling carried down to 1 MeV/u (before: −2.7% at 100 MeV/u).
 #[test]
-#[ignore = "known deviation in tungsten: range -2.7% at 100 MeV/u, -1.3% at 200 MeV/u"]
 fn u238_tungsten_dedx_and_range_within_1_percent_of_catima() {
     dedx_and_range("tungsten");
 }

@@ -2,7 +2,7 @@
 //! matter for relativistic heavy ions (the ATIMA/CATIMA recipe, Weick, Geissel, Scheidenberger
 //! et al., NIM B 164 (2000) 168; CATIMA, Prochazka 2017):
 //!
-//! S = K z_eff² (Z/A) / β² · [ L₀·(1 + L_Barkas) − β² − δ/2 − C/Z + ΔL_LS ],
+//! S = K z_eff² (Z/A) / β² · [ (L₀ − β² − C/Z)·(1 + L_Barkas) − δ/2 + ΔL_LS ],
 //! L₀ = ln(2 mₑc² β²γ² / I), K = 4π N_A rₑ² mₑc² = 0.307075 MeV cm²/mol.
 //!
 //! - effective charge: Pierce & Blann, Phys. Rev. 173 (1968) 390,
@@ -12,16 +12,21 @@
 //!   1984) with subshell occupations from the Madelung rule and binding energies from the
 //!   Thomas–Fermi–Latter potential, scaled (ρ_s) to reproduce I;
 //! - shell correction C: Barkas & Berger (1964) formula in η = βγ (as in ICRU 49 §2.4);
-//! - Barkas: Jackson & McCarthy, Phys. Rev. B 6 (1972) 4131, with Lindhard's F(V)
-//!   (V = β/(α√Z₂)), L_B = 2 z F(V)/(√Z₂), reduced by 1/γ² as in the relativistic
-//!   theory (Salvat, Phys. Rev. A 106 (2022) 032809, eq. 96);
+//! - Barkas: Jackson & McCarthy, Phys. Rev. B 6 (1972) 4131, with Lindhard's V²F(V)
+//!   at V = βγ/(α√Z₂), L_B = 2 z V²F(V)/(V² √Z₂), as a factor (1 + L_B) on the whole
+//!   first-order stopping number L₀ − β² − C/Z (the ATIMA convention, Weick et al. 2000):
+//!   the z³ term scales with the z² term it corrects, shell correction included;
 //! - Lindhard & Sørensen, Phys. Rev. A 53 (1996) 2443: exact relativistic close-collision
 //!   correction from Dirac phase shifts (point nucleus), which contains the Bloch and Mott
 //!   terms. Needs the bare charge z.
 //!
 //! Valid ~30 MeV/u – 10 GeV/u. `stopping` blends it below 30 MeV/u into heavy-ion scaling
-//! (z_eff² × unit-charge stopping) and continues ∝ √E below `E_LOW`, for the range
-//! integral (the low-energy part is the least accurate: see the CATIMA comparison).
+//! (ZBL effective charge² × unit-charge stopping, [`z_effective_zbl`]) and continues ∝ √E
+//! below `E_LOW`, for the range integral. The low-energy part is the least accurate: for
+//! U-238 against CATIMA (whose stopping there is SRIM's) it is within −4…−3% in graphite at
+//! 1–20 MeV/u, and −21% (1 MeV/u) to +12% (5 MeV/u) in tungsten, where the unit-charge
+//! Bethe formula with the Barkas–Berger shell correction is poor; the range at 100 MeV/u
+//! still comes within 1% (tests/beam_catima.rs).
 
 use super::ions::{AMU_MEV, ELECTRON_MASS_MEV};
 use crate::material::Element;
@@ -47,8 +52,10 @@ pub const I_EV: [f64; 92] = [
     878.0, 890.0, // 91-92
 ];
 
-/// Energy (MeV/u) below which the stopping is continued ∝ √E (velocity-proportional).
-pub const E_LOW: f64 = 2.0;
+/// Energy (MeV/u) below which the stopping is continued ∝ √E (velocity-proportional): the
+/// unit-charge Bethe formula that the heavy-ion scaling rests on holds for protons down to
+/// ~1 MeV (ICRU 49 §2), and the √E law (Lindhard–Scharff) describes heavy ions below.
+pub const E_LOW: f64 = 1.0;
 
 /// A stopping medium: what the Bethe formula needs from a material.
 #[derive(Clone, Debug)]
@@ -62,6 +69,10 @@ pub struct Medium {
     pub oscillators: Vec<(f64, f64)>,
     /// Per element: electron fraction, Z, I (eV).
     pub elements: Vec<(f64, f64, f64)>,
+    /// Fermi velocity of the valence electrons (outermost ns, np group) as a free electron
+    /// gas at the material's density, in units of the Bohr velocity v₀: what the low-energy
+    /// effective charge ([`z_effective_zbl`]) sees.
+    pub v_fermi: f64,
 }
 
 /// Madelung filling order of the subshells (n, l).
@@ -183,12 +194,16 @@ impl Medium {
         let hw_p = 28.816 * (density * 1e-3 * za).sqrt(); // eV
         let mut bound: Vec<(f64, f64)> = Vec::new(); // (E_eV, f)
         let mut fc = 0.0;
+        let mut fval = 0.0;
         for &(fe, z2, _) in &els {
             let z = z2 as u32;
             let lv = atomic_levels(z);
             let nmax = lv.iter().filter(|x| x.3 < 2).map(|x| x.2).max().unwrap_or(1);
             for &(e, k, n, l) in &lv {
                 let f = fe * k / z2;
+                if n == nmax && l < 2 {
+                    fval += f;
+                }
                 if condensed && n == nmax && l < 2 && z > 2 {
                     fc += f;
                 } else {
@@ -196,6 +211,11 @@ impl Medium {
                 }
             }
         }
+        // valence electrons per a₀³: fval · ⟨Z/A⟩ · ρ (g/cm³) · N_A · a₀³ (cm³)
+        const AVOGADRO: f64 = 6.022_140_76e23;
+        const BOHR_CM: f64 = 5.291_772_109e-9;
+        let n_val = fval * za * density * 1e-3 * AVOGADRO * BOHR_CM.powi(3);
+        let v_fermi = (3.0 * std::f64::consts::PI * std::f64::consts::PI * n_val).cbrt();
         let ln_i_of = |r: f64| -> f64 {
             let mut s = 0.0;
             for &(e, f) in &bound {
@@ -221,7 +241,7 @@ impl Medium {
         if fc > 0.0 {
             osc.push((0.0, fc));
         }
-        Ok(Medium { z_over_a: za, i_ev, oscillators: osc, elements: els })
+        Ok(Medium { z_over_a: za, i_ev, oscillators: osc, elements: els, v_fermi })
     }
 
     /// Density-effect correction δ at βγ (Sternheimer oscillator model): with
@@ -260,6 +280,54 @@ pub fn z_effective(z: f64, beta: f64) -> f64 {
     z * (1.0 - (-0.95 * beta / ALPHA / z.powf(2.0 / 3.0)).exp())
 }
 
+/// Effective stopping charge of a partly stripped ion at low velocity, the heavy-ion
+/// scaling of Ziegler, Biersack & Littmark (The Stopping and Range of Ions in Solids,
+/// 1985, §3, after Brandt & Kitagawa, Phys. Rev. B 25 (1982) 5631): the ionisation
+/// fraction q at the ion's speed relative to the target's valence electrons,
+/// y_r = v_r/(v₀ z^{2/3}) with v_r = v (1 + v_F²/(5v²)) (v ≥ v_F) or
+/// (3v_F/4)(1 + 2v²/(3v_F²) − v⁴/(15v_F⁴)), y_r ≥ max(0.13, z^{−2/3});
+/// q = 1 − exp(0.803 y_r^0.3 − 1.3167 y_r^0.6 − 0.38157 y_r − 0.008983 y_r²);
+/// then the bound electrons, screening over the length Λ (units of a₀), add
+/// (1 − q) ln(1 + (4Λv_F/1.919)²)/(2v_F²) to ζ = z_eff/z. `v_fermi` in units of v₀
+/// (computed, [`Medium::v_fermi`], where ZBL take a per-element table; it enters only
+/// through v_r and the weak screening term). For z ≤ 2 (H and He, which ZBL treat
+/// separately) returns the Pierce–Blann charge.
+pub fn z_effective_zbl(z: f64, beta: f64, v_fermi: f64) -> f64 {
+    if z <= 2.0 {
+        return z_effective(z, beta);
+    }
+    let vf = v_fermi.max(1e-6);
+    let v = beta / ALPHA;
+    let vr = if v >= vf {
+        v * (1.0 + vf * vf / (5.0 * v * v))
+    } else {
+        let x = v * v / (vf * vf);
+        0.75 * vf * (1.0 + x * (2.0 / 3.0 - x / 15.0))
+    };
+    let z13 = z.cbrt();
+    let z23 = z13 * z13;
+    let yr = (vr / z23).max(0.13).max(1.0 / z23);
+    let a = -0.803 * yr.powf(0.3) + 1.3167 * yr.powf(0.6) + 0.381_57 * yr + 0.008_983 * yr * yr;
+    let q = (1.0 - (-a.min(50.0)).exp()).clamp(0.0, 1.0);
+    // screening length Λ (a₀) of the ion's remaining electrons (ZBL eq. 3-39, λ factor 1)
+    let b = (0.12 + 0.025 * z).clamp(0.32, 0.43) / z13;
+    let l0 = (0.8 - q * (0.6 + z / 30.0).min(1.2)) / z13;
+    let q_hi = (0.9 - 0.025 * z).max(0.0);
+    let l1 = if q < 0.2 {
+        0.0
+    } else if q < q_hi {
+        b * (q - 0.2) / (q_hi - 0.200_000_1).abs()
+    } else if q < (1.0 - 0.025 * z.min(16.0)).max(0.0) {
+        b
+    } else {
+        b * (1.0 - q) / (0.025 * z.min(16.0))
+    };
+    let lam = l1.max(l0);
+    let h = 4.0 * lam * vf / 1.919;
+    let zeta = q + (1.0 - q) * (h * h).ln_1p() / (2.0 * vf * vf);
+    z * zeta.min(1.0)
+}
+
 /// Barkas–Berger shell correction C (so that the term is C/Z) for one element of mean
 /// excitation `i_ev` at η = βγ; below η = 0.13 held at its η = 0.13 value.
 pub fn shell_correction(i_ev: f64, betagamma: f64) -> f64 {
@@ -286,9 +354,10 @@ fn v2f(v: f64) -> f64 {
     }
 }
 
-/// Barkas term L_B (relative, multiplies L₀) for charge `zp` on a target element `z2`.
-pub fn barkas(zp: f64, beta: f64, z2: f64) -> f64 {
-    let v = beta / (ALPHA * z2.sqrt());
+/// Barkas term L_B (relative, multiplies L₀ − β² − C/Z) for charge `zp` at η = βγ on a
+/// target element `z2`.
+pub fn barkas(zp: f64, betagamma: f64, z2: f64) -> f64 {
+    let v = betagamma / (ALPHA * z2.sqrt());
     2.0 * zp * v2f(v) / (v * v * z2.sqrt())
 }
 
@@ -398,10 +467,10 @@ pub fn bethe_terms(z: f64, t_mev_u: f64, medium: &Medium, ls: f64) -> StoppingTe
     let mut bark = 0.0;
     for &(f, z2, i) in &medium.elements {
         shell += f * shell_correction(i, bg2.sqrt()) / z2;
-        bark += f * barkas(zeff, beta, z2) / (gamma * gamma);
+        bark += f * barkas(zeff, bg2.sqrt(), z2);
     }
     let delta = medium.delta(bg2.sqrt());
-    let l = l0 * (1.0 + bark) - beta2 - 0.5 * delta - shell + ls;
+    let l = (l0 - beta2 - shell) * (1.0 + bark) - 0.5 * delta + ls;
     let dedx = K_BETHE * zeff * zeff * medium.z_over_a / beta2 * l;
     StoppingTerms { z_eff: zeff, l0, barkas: bark, delta, shell, ls, dedx }
 }

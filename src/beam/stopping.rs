@@ -3,17 +3,17 @@
 //! The ion loses energy on a segment of mass thickness ρl by the exact range–energy
 //! relation, E_out = E(R(E_in) − ρl), so no constant dE/dx is ever assumed. R(E) is the CSDA
 //! range ∫₀^E dE'/S(E'), integrated by 8-point Gauss–Legendre per interval of a log grid
-//! (64 per decade). Below `physics::E_LOW` (2 MeV/u) the electronic stopping is continued
+//! (64 per decade). Below `physics::E_LOW` (1 MeV/u) the electronic stopping is continued
 //! ∝ √E (velocity-proportional, Lindhard–Scharff), so R = 2 m √(E E_L)/S_L there and the
 //! inverse is analytic (E ∝ R²). The inverse E(R) is a cubic Hermite table (exact slopes
 //! dE/dR = S) on nodes placed at the f64 values whose top mantissa bits are zero: the node
-//! index of R is read straight from its bit pattern (32 nodes per octave), no logarithm.
+//! index of R is read straight from its bit pattern (64 nodes per octave), no logarithm.
 //!
 //! Sources: built-in Bethe physics (`physics`), or a user table — SRIM's "Ion Stopping and
 //! Range Tables" output, or CSV with columns MeV/u, MeV cm²/g.
 
 use super::ions::{Ion, AMU_MEV, J_PER_MEV};
-use super::physics::{bethe_terms, lindhard_sorensen, Medium, E_LOW};
+use super::physics::{bethe_terms, lindhard_sorensen, z_effective_zbl, Medium, E_LOW};
 use crate::material::{Material, Phase};
 use std::path::Path;
 
@@ -23,8 +23,8 @@ pub const E_MAX: f64 = 1e5;
 const PER_DECADE: usize = 64;
 /// Blend from heavy-ion scaling to the full Bethe–LS formula (MeV/u).
 pub const E_BLEND: (f64, f64) = (10.0, 30.0);
-/// Mantissa bits used for the inverse-table index: 2^5 = 32 nodes per octave of R.
-const IDX_BITS: u32 = 5;
+/// Mantissa bits used for the inverse-table index: 2^6 = 64 nodes per octave of R.
+const IDX_BITS: u32 = 6;
 const SHIFT: u32 = 52 - IDX_BITS;
 
 /// One interval of the inverse table: cubic Hermite in R for the ion energy (J).
@@ -138,10 +138,11 @@ impl StoppingTable {
             let t = f - i as f64;
             ls[i] + t * (ls[(i + 1).min(n_ls - 1)] - ls[i])
         };
-        // Below ~40 MeV/u the close-collision (LS/Bloch) term of the bare charge overstates
+        // Below ~30 MeV/u the close-collision (LS/Bloch) term of the bare charge overstates
         // the correction for a partly screened ion: use heavy-ion scaling there, z_eff² times
-        // the stopping of a unit charge at the same velocity (Ziegler, Biersack & Littmark,
-        // 1985, §3), blended linearly in ln E between E_BLEND.0 and E_BLEND.1.
+        // the stopping of a unit charge at the same velocity, with the effective stopping
+        // charge of Ziegler, Biersack & Littmark (1985, §3; `z_effective_zbl`), blended
+        // linearly in ln E between E_BLEND.0 and E_BLEND.1.
         let ls_p: Vec<f64> =
             (0..n_ls).map(|i| lindhard_sorensen(1.0, 1.0 + (ln_lo + i as f64 * dls).exp() / AMU_MEV)).collect();
         let lsp_at = |e: f64| {
@@ -156,7 +157,8 @@ impl StoppingTable {
                 return hi.dedx;
             }
             let p = bethe_terms(1.0, e, &med, lsp_at(e));
-            let zr = hi.z_eff;
+            let gamma = 1.0 + e / AMU_MEV;
+            let zr = z_effective_zbl(z, (1.0 - 1.0 / (gamma * gamma)).sqrt(), med.v_fermi);
             let lo = p.dedx / (p.z_eff * p.z_eff) * zr * zr;
             let w = ((e.ln() - E_BLEND.0.ln()) / (E_BLEND.1.ln() - E_BLEND.0.ln())).clamp(0.0, 1.0);
             (1.0 - w) * lo + w * hi.dedx
@@ -272,8 +274,10 @@ impl StoppingTable {
             let rs = f64::from_bits(b << SHIFT);
             let em = t.energy_from_range_slow(rs / 10.0);
             let ej = em * j_per_mev_u;
-            // dE/dR in J per (kg/m²): S (MeV cm²/g) → J m²/kg = S·J_PER_MEV·0.1
-            let sl_si = t.dedx(em) * J_PER_MEV * 0.1;
+            // dE/dR in J per (kg/m²) of the interpolated range itself (not of the
+            // interpolated S, which differs from it between the E nodes by O(h²) and would
+            // make the inverse inconsistent with `range`)
+            let sl_si = j_per_mev_u / (10.0 * t.range_slope(em));
             if let Some((r0, e0, d0)) = prev {
                 let h = rs - r0;
                 inv.push(InvSeg { r0, inv_h: 1.0 / h, e0, e1: ej, d0: d0 * h, d1: sl_si * h });
@@ -284,16 +288,15 @@ impl StoppingTable {
         Ok(t)
     }
 
-    /// dE/d(ρx) of the whole ion (MeV cm²/g) at `e_mev_u`.
+    /// dE/d(ρx) of the whole ion (MeV cm²/g) at `e_mev_u`: the derivative of the
+    /// range–energy relation the tracer integrates (m / (dR/dE)), so it equals the
+    /// tabulated S at the nodes and is consistent with [`Self::range`] between them.
     pub fn dedx(&self, e_mev_u: f64) -> f64 {
         let (el, sl, _) = self.low;
-        if e_mev_u <= el.min(self.e[0]) {
+        if e_mev_u <= el {
             return sl * (e_mev_u.max(0.0) / el).sqrt();
         }
-        let f = ((e_mev_u.ln() - self.ln_e0) * self.inv_dln).clamp(0.0, (self.e.len() - 1) as f64 - 1e-9);
-        let i = f as usize;
-        let t = f - i as f64;
-        (self.s[i].ln() * (1.0 - t) + self.s[i + 1].ln() * t).exp()
+        self.mass_u / self.range_slope(e_mev_u)
     }
 
     /// CSDA range (g/cm²) at `e_mev_u`: cubic Hermite in ln E with exact slopes m E/S.
@@ -311,6 +314,24 @@ impl StoppingTable {
         hermite(self.r[i], self.r[i + 1], d0, d1, t)
     }
 
+    /// dR/dE (g/cm² per MeV/u) of [`Self::range`], the derivative of its interpolant.
+    fn range_slope(&self, e_mev_u: f64) -> f64 {
+        let (el, sl, _) = self.low;
+        if e_mev_u <= el {
+            return self.mass_u * (el / e_mev_u.max(1e-300)).sqrt() / sl;
+        }
+        let f = ((e_mev_u.ln() - self.ln_e0) * self.inv_dln).clamp(0.0, (self.e.len() - 1) as f64 - 1e-9);
+        let i = f as usize;
+        let t = f - i as f64;
+        let h = 1.0 / self.inv_dln;
+        let d0 = self.mass_u * self.e[i] / self.s[i] * h;
+        let d1 = self.mass_u * self.e[i + 1] / self.s[i + 1] * h;
+        let dt = (6.0 * t * t - 6.0 * t) * (self.r[i] - self.r[i + 1])
+            + (3.0 * t * t - 4.0 * t + 1.0) * d0
+            + (3.0 * t * t - 2.0 * t) * d1;
+        dt * self.inv_dln / e_mev_u
+    }
+
     fn energy_from_range_slow(&self, r: f64) -> f64 {
         let (el, _, rl) = self.low;
         if r <= rl {
@@ -322,6 +343,11 @@ impl StoppingTable {
         let mut x = 0.5 * (lo + hi);
         for _ in 0..100 {
             let g = self.range(x) - r;
+            // converged: return this x (a bisection step after an exact Newton hit would
+            // throw it away)
+            if g.abs() <= 1e-15 * r {
+                return x;
+            }
             if g > 0.0 {
                 hi = x
             } else {
@@ -329,7 +355,7 @@ impl StoppingTable {
             }
             let nx = x - g * self.dedx(x) / self.mass_u;
             x = if nx > lo && nx < hi { nx } else { 0.5 * (lo + hi) };
-            if (hi - lo) < 1e-14 * x || g.abs() < 1e-15 * r {
+            if (hi - lo) < 1e-14 * x {
                 break;
             }
         }
@@ -500,12 +526,17 @@ mod tests {
             let r = t.range(e);
             let e2 = t.energy_from_range(r);
             assert!((e2 - e).abs() < 1e-7 * e, "{e} {e2}");
+            assert!((t.energy_from_range_slow(r) - e).abs() < 1e-12 * e, "{e}");
         }
+        // everywhere (0.5 MeV/u to 5 GeV/u, 3% steps), kinks of the ZBL effective charge
+        // (its screening length switches branch near 2 MeV/u) included
+        let worst = (0..312).map(|k| 0.5 * 1.03f64.powi(k)).map(|e| (t.energy_from_range(t.range(e)) / e - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-6, "{worst:e}");
         // the range derivative is m/S
         let e = 700.0;
         let h = 1e-3;
         let d = (t.range(e + h) - t.range(e - h)) / (2.0 * h);
-        assert!((d - t.mass_u / t.dedx(e)).abs() < 1e-5 * d);
+        assert!((d - t.mass_u / t.dedx(e)).abs() < 1e-8 * d, "{:e}", d / (t.mass_u / t.dedx(e)) - 1.0);
     }
     #[test]
     fn csv_table_roundtrip() {
