@@ -3,7 +3,7 @@
 use super::*;
 use crate::material::eos::{self, EosModel, FloorCounts, Floors};
 use crate::material::Material;
-use crate::particles::split_merge::{apply_walls, remap, remap_scatter, CellAcc, FastRemap, RemapScratch, RemapStats};
+use crate::particles::split_merge::{absorb_slivers, apply_walls, remap, remap_scatter, CellAcc, FastRemap, RemapScratch, RemapStats};
 use crate::solver::stage::{DtLimit, FieldId, Stage, StageError, State};
 
 /// Numerical parameters of the hydro scheme (`[numerics]`).
@@ -25,11 +25,14 @@ pub struct HydroParams {
     /// floored in the node velocity update (kinematic mass, see the module doc of
     /// `hydro`). 0 switches it off; must be in [0, 1]. Default 0.25.
     pub node_volume_floor: f64,
+    /// Lonely particles below this fraction of a cell volume are merged into their
+    /// neighbour (`particles::split_merge::absorb_slivers`). Default 1e-3.
+    pub sliver_fraction: f64,
 }
 
 impl Default for HydroParams {
     fn default() -> Self {
-        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25 }
+        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25, sliver_fraction: 1e-3 }
     }
 }
 
@@ -142,13 +145,14 @@ impl HydroStage {
     pub fn prepare(&mut self, grid: &Grid, parts: &mut Particles) -> StepInfo {
         let t0 = std::time::Instant::now();
         apply_walls(grid, parts);
-        let st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.reach, &mut self.acc) {
+        let mut st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.reach, &mut self.acc) {
             FastRemap::Done(st) => st,
             FastRemap::Fallback => {
                 self.fallbacks += 1;
                 remap(grid, parts, &mut self.scratch)
             }
         };
+        st.merges += absorb_slivers(grid, parts, &mut self.scratch, self.params.sliver_fraction);
         let t1 = std::time::Instant::now();
         let fc = eos_pass(parts, &self.eos, &self.rho_ref, &self.params.floors);
         self.timings[0] += (t1 - t0).as_secs_f64();

@@ -1580,3 +1580,100 @@ impl Particles {
         }
     }
 }
+
+/// Absorb free-surface slivers: a particle whose volume is below `fraction`·V_cell and which
+/// is alone of its (body, material) in its cell is merged into the heaviest particle of the
+/// same (body, material) in its parent's cell (one cell toward the face it touches along
+/// each thin axis) whose volume is at least that threshold: mass, momentum, total energy,
+/// volume and the centre of mass are exact (`merge_pair`, then the mass centre).
+///
+/// Why: a body face on a cell face cuts, at every step of thermal expansion, slivers of
+/// width ε·Δx (ε down to 1e-9, and ε² at edges, ε³ at corners) into the empty cells outside.
+/// Alone there, a sliver is the only mass of its outer nodes, while the forces at those
+/// nodes include the ∇S terms of larger neighbours: its acceleration grows like 1/ε and
+/// slivers of tungsten were measured running away to 1e7 K within 1 µs (tungsten dump,
+/// 1 mm cells). Merged back, the parent keeps the sliver's matter inside its own cell (the
+/// box is refitted around the volume centre): a surface displacement below
+/// `fraction`·Δx is carried by the volume centre instead of by a new particle.
+///
+/// Runs after the sort (uses and rebuilds `scratch.cell_start`); sequential in cell order,
+/// so the result does not depend on the thread count. Returns the number absorbed.
+pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, fraction: f64) -> usize {
+    if fraction <= 0.0 || p.is_empty() {
+        return 0;
+    }
+    let thr = fraction * g.dx[0] * g.dx[1] * g.dx[2];
+    let nc = g.cells();
+    let cs = &scratch.cell_start;
+    if cs.len() != nc + 1 {
+        return 0;
+    }
+    let mut absorbed = 0;
+    for c in 0..nc {
+        let (s, e) = (cs[c] as usize, cs[c + 1] as usize);
+        for i in s..e {
+            if p.mass[i] == 0.0 || p.volume(i) >= thr {
+                continue;
+            }
+            let lonely = (s..e).all(|q| q == i || p.mass[q] == 0.0 || p.body[q] != p.body[i] || p.material[q] != p.material[i]);
+            if !lonely {
+                continue;
+            }
+            // the parent's cell: one step toward the face the sliver touches along each
+            // thin axis (h < Δx/2), none along the others
+            let ijk = g.ijk(c);
+            let mut n = [0i64; 3];
+            for a in 0..3 {
+                n[a] = ijk[a] as i64;
+                if p.h[a][i] < 0.5 * g.dx[a] {
+                    let lo = g.origin[a] + ijk[a] as f64 * g.dx[a];
+                    n[a] += if p.x[a][i] - lo < 0.5 * g.dx[a] { -1 } else { 1 };
+                }
+            }
+            if n.iter().zip(ijk.iter()).all(|(&x, &y)| x == y as i64) || (0..3).any(|a| n[a] < 0 || n[a] >= g.n[a] as i64) {
+                continue;
+            }
+            let cn = g.idx(n[0] as usize, n[1] as usize, n[2] as usize);
+            let mut best: Option<(usize, usize)> = None;
+            for q in cs[cn] as usize..cs[cn + 1] as usize {
+                if p.mass[q] > 0.0 && p.body[q] == p.body[i] && p.material[q] == p.material[i] && p.volume(q) >= thr {
+                    if best.is_none_or(|(b, _)| p.mass[q] > p.mass[b]) {
+                        best = Some((q, cn));
+                    }
+                }
+            }
+            let Some((j, cn)) = best else { continue };
+            // the merged particle sits at the pair's centre of mass (so the centre of mass
+            // moves only with the momentum); its box is refitted inside the parent's cell
+            let (mi, mj) = (p.mass[i], p.mass[j]);
+            let xm: [f64; 3] = std::array::from_fn(|a| (mi * p.x[a][i] + mj * p.x[a][j]) / (mi + mj));
+            if cell_index(g, xm[0], xm[1], xm[2]) != cn {
+                continue;
+            }
+            let [ni, nj, nk] = g.ijk(cn);
+            let lo = [g.origin[0] + ni as f64 * g.dx[0], g.origin[1] + nj as f64 * g.dx[1], g.origin[2] + nk as f64 * g.dx[2]];
+            let hi = [lo[0] + g.dx[0], lo[1] + g.dx[1], lo[2] + g.dx[2]];
+            merge_pair(p, j, i, lo, hi);
+            for a in 0..3 {
+                p.x[a][j] = xm[a];
+            }
+            absorbed += 1;
+        }
+    }
+    if absorbed > 0 {
+        // compact (order kept, so still sorted) and rebuild cell_start
+        scratch.perm.clear();
+        scratch.perm.extend((0..p.len() as u32).filter(|&i| p.mass[i as usize] > 0.0));
+        let perm = std::mem::take(&mut scratch.perm);
+        apply_permutation(p, &perm, scratch);
+        scratch.perm = perm;
+        scratch.cell_start.iter_mut().for_each(|v| *v = 0);
+        for i in 0..p.len() {
+            scratch.cell_start[cell_index(g, p.x[0][i], p.x[1][i], p.x[2][i]) + 1] += 1;
+        }
+        for c in 0..nc {
+            scratch.cell_start[c + 1] += scratch.cell_start[c];
+        }
+    }
+    absorbed
+}

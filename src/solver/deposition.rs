@@ -201,8 +201,14 @@ impl DepositionStage {
         st.deposited_energy += given;
         st.escaped_energy += sum.escaped_j + f * self.missed_j + (sum.deposited_j - given);
         if let Some(d) = st.deposited_per_cell.as_mut() {
-            for ((x, e), m) in d.iter_mut().zip(e_cell.iter()).zip(cm.mass.iter()) {
-                if *m > 0.0 {
+            // cells holding at least 1e-3 of a full cell of their material: the specific energy
+            // of a free-surface sliver cell (mass 1e-9 of a cell) is the ratio of two
+            // round-off-sized numbers, not a property of the target
+            let vc = st.grid.cell_volume();
+            for (c, (x, e)) in d.iter_mut().zip(e_cell.iter()).enumerate() {
+                let (m, mat) = (cm.mass[c], cm.material[c] as usize);
+                let full = st.materials.get(mat).map_or(0.0, |mm| mm.density * vc);
+                if m > 0.0 && m >= 1e-3 * full {
                     *x += e / m;
                 }
             }
