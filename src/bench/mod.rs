@@ -1,3 +1,4 @@
 pub mod deposition;
 pub mod hydro;
+pub mod strength;
 pub mod thermal;

@@ -21,7 +21,8 @@ pub struct BenchArgs {
 pub fn main(a: BenchArgs) -> i32 {
     let rows = match a.which.as_str() {
         "deposition" => crate::bench::deposition::run(a.threads),
-        "hydro" => crate::bench::hydro::run(a.threads, a.strength),
+        "hydro" if a.strength => crate::bench::strength::run(a.threads),
+        "hydro" => crate::bench::hydro::run(a.threads, false),
         _ => crate::bench::thermal::run(a.threads),
     };
     for r in rows {

@@ -13,8 +13,16 @@ use crate::scene::{Scene, ThermalBoundary};
 
 /// Strength models per material, as the hydro's deviator hook. A material without a
 /// model (liquid, gas) carries no deviator.
-struct StrengthHook {
+pub struct StrengthHook {
     models: Vec<Option<StrengthModel>>,
+}
+
+impl StrengthHook {
+    /// The hook of `materials` (by material index); an error names a strength spec that
+    /// cannot be resolved.
+    pub fn new(materials: &[crate::material::Material]) -> Result<StrengthHook, String> {
+        Ok(StrengthHook { models: materials.iter().map(StrengthModel::try_from_material).collect::<Result<Vec<_>, _>>()? })
+    }
 }
 
 impl DeviatorUpdate for StrengthHook {
@@ -37,8 +45,7 @@ pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>
     let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
     let mut h = HydroStage::new(&s.target.domain.grid(), &s.target.materials, params)?;
     if plan.strength {
-        let models = s.target.materials.iter().map(StrengthModel::try_from_material).collect::<Result<Vec<_>, _>>()?;
-        h = h.with_deviator(Box::new(StrengthHook { models }));
+        h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));
     }
     Ok(Box::new(h))
 }
@@ -49,10 +56,17 @@ pub struct DamageStage {
     models: Vec<Option<Kanel>>,
 }
 
+impl DamageStage {
+    /// The damage stage of `materials` (by material index; a material without a Kanel
+    /// spec takes no damage).
+    pub fn new(materials: &[crate::material::Material]) -> Result<DamageStage, String> {
+        Ok(DamageStage { models: materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()? })
+    }
+}
+
 /// The damage stage of a scene.
 pub fn damage(s: &Scene) -> Result<Box<dyn Stage>, String> {
-    let models = s.target.materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()?;
-    Ok(Box::new(DamageStage { models }))
+    Ok(Box::new(DamageStage::new(&s.target.materials)?))
 }
 
 impl Stage for DamageStage {

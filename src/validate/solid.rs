@@ -264,6 +264,666 @@ pub fn spall_strength_from_pullback(rho0: f64, c: f64, du_fs: f64) -> f64 {
     0.5 * rho0 * c * du_fs
 }
 
+
+// ------------------------------------------------------------------ validation cases
+//
+// Each case builds its problem from `material::library` and drives it like the solver's
+// dynamic phase ([`SolidRun`]: the hydro stage with the materials' strength hook
+// `solver::stages::StrengthHook`, then `solver::stages::DamageStage`), at level 0, 1, 2
+// (coarse to fine), and compares with the references above. One-dimensional cases run
+// the scene's x-geometry on 2 × 2 periodic cells across (uniaxial strain, as the scenes'
+// periodic y, z); the cylinder is a 2D section, one periodic cell along its axis.
+
+use crate::grid::{Boundary, Grid};
+use crate::hydro::{HydroParams, HydroStage};
+use crate::material::eos::Eos;
+use crate::material::Material;
+use crate::particles::init::{fill, CellInit};
+use crate::particles::{DamageFields, Particles, StrengthFields};
+use crate::solver::stage::{Stage, State};
+use crate::solver::stages::{DamageStage, StrengthHook};
+use std::time::Instant;
+
+fn check_level(level: usize) -> Result<(), String> {
+    if level > 2 {
+        Err(format!("validation level {level}: only 0, 1, 2 exist"))
+    } else {
+        Ok(())
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn metric(case: &str, res: &str, cells: usize, rt: f64, name: &str, value: f64, reference: f64, error: f64, tol: f64) -> Metric {
+    Metric { case: case.into(), metric: name.into(), resolution: res.into(), cells, value, reference, error, tolerance: tol, runtime_s: rt }
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}
+
+/// A solid problem stepped like the solver's dynamic phase: hydro (with the materials'
+/// strength models when `strength`), then Kanel damage (when `damage`), explicit steps
+/// at the CFL limit (the first at a tenth of it).
+struct SolidRun {
+    st: State,
+    hydro: HydroStage,
+    damage: Option<DamageStage>,
+    steps: usize,
+    last_dt: f64,
+}
+
+impl SolidRun {
+    fn new(grid: Grid, mats: Vec<Material>, strength: bool, damage: bool, cfl: f64, init: impl Fn([f64; 3]) -> Option<CellInit>) -> Result<SolidRun, String> {
+        let mut hydro = HydroStage::new(&grid, &mats, HydroParams { cfl, ..HydroParams::default() })?;
+        if strength {
+            hydro = hydro.with_deviator(Box::new(StrengthHook::new(&mats)?));
+        }
+        let mut p = fill(&grid, &hydro.eos, init)?;
+        let n = p.len();
+        if strength {
+            p.strength = Some(StrengthFields { s: std::array::from_fn(|_| vec![0.0; n]), eps_p: vec![0.0; n] });
+        }
+        let damage = if damage {
+            let vp = p.material.iter().map(|&m| mats[m as usize].damage.as_ref().map(|d| d.vp0).unwrap_or(0.0)).collect();
+            p.damage = Some(DamageFields { vp, sigma_max: vec![0.0; n], fractured: vec![0; n] });
+            Some(DamageStage::new(&mats)?)
+        } else {
+            None
+        };
+        hydro.prepare(&grid, &mut p);
+        let st = State {
+            grid,
+            materials: mats,
+            particles: p,
+            time: 0.0,
+            step: 0,
+            pulse: 0,
+            deposited_energy: 0.0,
+            escaped_energy: 0.0,
+            deposited_per_cell: None,
+            boundary_energy_loss: 0.0,
+        };
+        Ok(SolidRun { st, hydro, damage, steps: 0, last_dt: 0.0 })
+    }
+
+    fn p(&self) -> &Particles {
+        &self.st.particles
+    }
+
+    /// One step, not past `t_stop`.
+    fn step(&mut self, t_stop: f64) -> Result<f64, String> {
+        let (mut dt, _) = self.hydro.cfl_limit(&self.st.grid, &self.st.particles);
+        if self.steps == 0 {
+            dt *= 0.1;
+        }
+        let dt = dt.min(t_stop - self.st.time);
+        if !(dt > 0.0) {
+            return Err(format!("no admissible time step at t = {:.4e} s", self.st.time));
+        }
+        self.hydro.run(&mut self.st, dt).map_err(|e| format!("step {}: {e}", self.steps))?;
+        if let Some(d) = self.damage.as_mut() {
+            d.run(&mut self.st, dt).map_err(|e| format!("step {}: {e}", self.steps))?;
+        }
+        self.st.time += dt;
+        self.steps += 1;
+        self.last_dt = dt;
+        Ok(dt)
+    }
+
+    /// Step to `t_end`, calling `each` after every step.
+    fn run_to(&mut self, t_end: f64, max_steps: usize, mut each: impl FnMut(&mut SolidRun)) -> Result<(), String> {
+        while self.st.time < t_end * (1.0 - 1e-12) {
+            self.step(t_end)?;
+            each(self);
+            if self.steps > max_steps {
+                return Err(format!("more than {max_steps} steps at t = {:.4e} s", self.st.time));
+            }
+        }
+        Ok(())
+    }
+
+    /// Pressure of particle `i` from the EOS at its current (ρ, e) — the stored one is
+    /// that of the start of the last step.
+    fn pressure(&self, i: usize) -> f64 {
+        let p = self.p();
+        let m = p.material[i] as usize;
+        let ke = 0.5 * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2));
+        let eos = &self.hydro.eos[m];
+        eos.eval(p.rho[i], (p.e[i] - ke).max(eos.min_energy(p.rho[i]))).p
+    }
+
+    /// Deviator component `k` (Voigt) of particle `i` (0 without strength).
+    fn dev(&self, k: usize, i: usize) -> f64 {
+        self.p().strength.as_ref().map(|s| s.s[k][i]).unwrap_or(0.0)
+    }
+
+    /// Mass-weighted means over the particles in the x-cell column `ix` of (u_x, p, σ_xx)
+    /// (σ_xx = s_xx − p, tension positive); None for an empty column.
+    fn column(&self, ix: usize, cols: &[Vec<usize>]) -> Option<[f64; 3]> {
+        let p = self.p();
+        let (mut m, mut a) = (0.0, [0.0; 3]);
+        for &i in &cols[ix] {
+            let pr = self.pressure(i);
+            let w = p.mass[i];
+            m += w;
+            a[0] += w * p.u[0][i];
+            a[1] += w * pr;
+            a[2] += w * (self.dev(0, i) - pr);
+        }
+        (m > 0.0).then(|| [a[0] / m, a[1] / m, a[2] / m])
+    }
+
+    /// Particle indices per x-cell column.
+    fn columns(&self) -> Vec<Vec<usize>> {
+        let g = &self.st.grid;
+        let p = self.p();
+        let mut cols = vec![Vec::new(); g.n[0]];
+        for i in 0..p.len() {
+            let ix = ((p.x[0][i] - g.origin[0]) / g.dx[0]).floor();
+            if ix >= 0.0 && (ix as usize) < g.n[0] {
+                cols[ix as usize].push(i);
+            }
+        }
+        cols
+    }
+
+    /// The x-profile: (cell centre x, u_x, p, σ_xx) of every non-empty column.
+    fn profile(&self) -> Vec<(f64, [f64; 3])> {
+        let g = &self.st.grid;
+        let cols = self.columns();
+        (0..g.n[0]).filter_map(|ix| self.column(ix, &cols).map(|v| (g.origin[0] + (ix as f64 + 0.5) * g.dx[0], v))).collect()
+    }
+}
+
+/// Where `f` first reaches `level` scanning a profile from its last point to its first
+/// (from the undisturbed side), by linear interpolation; None if it never does.
+fn crossing_from_right(xs: &[(f64, f64)], level: f64) -> Option<f64> {
+    let above = |v: f64| v >= level;
+    let n = xs.len();
+    (1..n).rev().find(|&k| above(xs[k - 1].1) && !above(xs[k].1)).map(|k| {
+        let (a, b) = (xs[k - 1], xs[k]);
+        a.0 + (a.1 - level) / (a.1 - b.1) * (b.0 - a.0)
+    })
+}
+
+/// First time a series (t, v) rises through `level` (linear interpolation).
+fn first_rise(ts: &[(f64, f64)], level: f64) -> Option<f64> {
+    (1..ts.len()).find(|&k| ts[k - 1].1 < level && ts[k].1 >= level).map(|k| {
+        let (a, b) = (ts[k - 1], ts[k]);
+        a.0 + (level - a.1) / (b.1 - a.1) * (b.0 - a.0)
+    })
+}
+
+fn mean_where(prof: &[(f64, [f64; 3])], c: usize, lo: f64, hi: f64) -> f64 {
+    let v: Vec<f64> = prof.iter().filter(|q| q.0 > lo && q.0 < hi).map(|q| q.1[c]).collect();
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// A 1D grid along x: `n` cells over [x0, x1], 2 × 2 periodic cells across.
+fn grid_1d(x0: f64, x1: f64, n: usize, bx: Boundary) -> Grid {
+    let dx = (x1 - x0) / n as f64;
+    let mut g = Grid::new([x0, 0.0, 0.0], [dx; 3], [n, 2, 2]);
+    g.boundary = [bx, Boundary::Periodic, Boundary::Periodic];
+    g
+}
+
+/// solid-elastic-wave (validation/solid-elastic-wave): a 1 mm tungsten driver at 1 m/s
+/// strikes a 19 mm tungsten bar (Steinberg–Guinan, through the solver's strength hook);
+/// the front speed between the probes x = 5 and 15 mm from the arrival of the half
+/// amplitude (u = 0.25 m/s, half of the 0.5 m/s the wave carries) against
+/// sqrt((K + 4G/3)/ρ) with K = ρ c² of the EOS and G of the strength model at the
+/// initial state. 100·2^level cells over 20 mm.
+pub fn elastic_wave_tungsten(level: usize) -> Result<Vec<Metric>, String> {
+    check_level(level)?;
+    let t0 = Instant::now();
+    let n = 100 << level;
+    let w = crate::material::library::tungsten();
+    let g = grid_1d(0.0, 20e-3, n, Boundary::Free);
+    let dx = g.dx[0];
+    let e0 = crate::solver::init::energy_for_temperature(&crate::material::eos::build(&w.eos, &w)?, w.density, 300.0);
+    let mut run = SolidRun::new(g, vec![w.clone()], true, false, 0.3, |x| {
+        Some(CellInit { body: (x[0] > 1e-3) as u16, material: 0, rho: w.density, e_internal: e0, u: [if x[0] < 1e-3 { 1.0 } else { 0.0 }, 0.0, 0.0] })
+    })?;
+    let st0 = run.hydro.eos[0].eval(w.density, e0);
+    let gm = crate::material::strength::StrengthModel::from_material(&w).ok_or("tungsten has no strength model")?.shear_modulus(w.density, st0.p, st0.t);
+    let c_ref = longitudinal_wave_speed(w.density * st0.c * st0.c, gm, w.density);
+    let probes = [5e-3, 15e-3];
+    let ix: Vec<usize> = probes.iter().map(|x| (x / dx) as usize).collect();
+    let mut hist: [Vec<(f64, f64)>; 2] = [vec![(0.0, 0.0)], vec![(0.0, 0.0)]];
+    run.run_to(3.2e-6, 100_000, |r| {
+        let cols = r.columns();
+        for k in 0..2 {
+            let u = r.column(ix[k], &cols).map(|v| v[0]).unwrap_or(0.0);
+            hist[k].push((r.st.time, u));
+        }
+    })?;
+    let t5 = first_rise(&hist[0], 0.25).ok_or("the wave never reached x = 5 mm")?;
+    let t15 = first_rise(&hist[1], 0.25).ok_or("the wave never reached x = 15 mm")?;
+    // probe positions: the centres of their cells
+    let xc = |k: usize| (ix[k] as f64 + 0.5) * dx;
+    let c = (xc(1) - xc(0)) / (t15 - t5);
+    let rt = t0.elapsed().as_secs_f64();
+    let res = format!("{n}x2x2 ({} steps)", run.steps);
+    Ok(vec![metric("solid-elastic-wave", &res, n * 4, rt, "longitudinal_speed", c, c_ref, rel(c, c_ref), 0.01)])
+}
+
+/// solid-piston (validation/solid-piston): the METHOD.md §6 elastic–perfectly plastic
+/// aluminium at −100 m/s onto a rigid wall at x = 0 (the 100 m/s piston), 200·2^level cells
+/// over 20 mm. Front positions (half-HEL pressure for the precursor, half of the jump
+/// between the plateaus for the plastic wave) at 1.1 and 2.2 μs give the speeds in the
+/// wall frame (the reference's minus 100 m/s); the plateaus at 2.2 μs: pressure and
+/// normal stress σ_x between the fronts (middle half), pressure behind the plastic wave
+/// (x in [0.25, 0.75] of its position). Reference: [`elastic_plastic_piston`], log strain.
+pub fn piston(level: usize) -> Result<Vec<Metric>, String> {
+    check_level(level)?;
+    let t0 = Instant::now();
+    let n = 200 << level;
+    let mut m = crate::material::library::aluminium();
+    let pm = method_piston_material();
+    m.name = "piston-al".into();
+    m.density = pm.rho0;
+    m.shear_modulus = Some(crate::material::Prop::Const(pm.g));
+    m.yield_strength = Some(crate::material::Prop::Const(pm.y));
+    m.eos = crate::material::EosSpec::MieGruneisen { c0: pm.c0, s: pm.s, gamma0: pm.gamma0 };
+    m.strength = Some(crate::material::StrengthSpec::PerfectlyPlastic);
+    m.melting_temperature = None;
+    m.damage = None;
+    let reference = elastic_plastic_piston(&pm, 100.0, StrainMeasure::Logarithmic)?;
+    let g = grid_1d(0.0, 20e-3, n, Boundary::Wall);
+    let e0 = crate::solver::init::energy_for_temperature(&crate::material::eos::build(&m.eos, &m)?, m.density, 300.0);
+    let mut run = SolidRun::new(g, vec![m.clone()], true, false, 0.3, |_| Some(CellInit { body: 0, material: 0, rho: m.density, e_internal: e0, u: [-100.0, 0.0, 0.0] }))?;
+    let fronts = |r: &SolidRun| -> Result<(f64, f64, Vec<(f64, [f64; 3])>), String> {
+        let prof = r.profile();
+        let pr: Vec<(f64, f64)> = prof.iter().map(|q| (q.0, q.1[1])).collect();
+        let xe = crossing_from_right(&pr, 0.5 * reference.elastic_pressure).ok_or("no elastic front")?;
+        let behind: Vec<(f64, f64)> = pr.iter().cloned().filter(|q| q.0 < xe).collect();
+        let xp = crossing_from_right(&behind, 0.5 * (reference.elastic_pressure + reference.plastic_pressure)).ok_or("no plastic front")?;
+        Ok((xe, xp, prof))
+    };
+    let (t1, t2) = (1.1e-6, 2.2e-6);
+    run.run_to(t1, 200_000, |_| {})?;
+    let (xe1, xp1, _) = fronts(&run)?;
+    run.run_to(t2, 200_000, |_| {})?;
+    let (xe2, xp2, prof) = fronts(&run)?;
+    let ce = (xe2 - xe1) / (t2 - t1);
+    let cp = (xp2 - xp1) / (t2 - t1);
+    let w = xe2 - xp2;
+    let p1 = mean_where(&prof, 1, xp2 + 0.25 * w, xe2 - 0.25 * w);
+    let sx1 = -mean_where(&prof, 2, xp2 + 0.25 * w, xe2 - 0.25 * w);
+    let p2 = mean_where(&prof, 1, 0.25 * xp2, 0.75 * xp2);
+    let rt = t0.elapsed().as_secs_f64();
+    let res = format!("{n}x2x2 ({} steps)", run.steps);
+    let c = n * 4;
+    let (ce_ref, cp_ref) = (reference.elastic_speed - 100.0, reference.plastic_speed - 100.0);
+    Ok(vec![
+        metric("solid-piston", &res, c, rt, "plastic_pressure", p2, reference.plastic_pressure, rel(p2, reference.plastic_pressure), 0.03),
+        metric("solid-piston", &res, c, rt, "elastic_pressure", p1, reference.elastic_pressure, rel(p1, reference.elastic_pressure), 0.03),
+        metric("solid-piston", &res, c, rt, "hel_normal_stress", sx1, reference.elastic_stress, rel(sx1, reference.elastic_stress), 0.03),
+        metric("solid-piston", &res, c, rt, "elastic_speed_wall_frame", ce, ce_ref, rel(ce, ce_ref), 0.03),
+        metric("solid-piston", &res, c, rt, "plastic_speed_wall_frame", cp, cp_ref, rel(cp, cp_ref), 0.03),
+    ])
+}
+
+/// ∫ Cp dT from `t0` to `t1` (J/kg) of `m`'s heat-capacity table (Simpson, 1000 panels).
+fn heat_content(m: &Material, t0: f64, t1: f64) -> f64 {
+    let n = 1000;
+    let h = (t1 - t0) / n as f64;
+    let mut s = m.heat_capacity.at(t0) + m.heat_capacity.at(t1);
+    for k in 1..n {
+        s += if k % 2 == 1 { 4.0 } else { 2.0 } * m.heat_capacity.at(t0 + k as f64 * h);
+    }
+    s * h / 3.0
+}
+
+/// Centre columns of a slab symmetric about x = 0 (the two cells either side).
+fn centre_columns(g: &Grid) -> [usize; 2] {
+    let k = ((0.0 - g.origin[0]) / g.dx[0]).round() as usize;
+    [k - 1, k]
+}
+
+/// solid-heated-slab (validation/solid-heated-slab): a 4 mm aluminium slab (Steinberg–
+/// Guinan) heated at constant volume to 400 K, free faces; 100·2^level cells over 5 mm.
+/// (1) the time at which the centre normal stress σ_x first turns tensile against
+/// L/(2 c_L), c_L = sqrt(c² + 4G/(3ρ)) of the initial state (EOS c, strength-model G);
+/// (2) the initial pressure against Γ0 ρ0 ∫Cp dT from the material's Cp table.
+pub fn heated_slab_case(level: usize) -> Result<Vec<Metric>, String> {
+    check_level(level)?;
+    let t0 = Instant::now();
+    let n = 100 << level;
+    let m = crate::material::library::aluminium();
+    let l = 4e-3;
+    let g = grid_1d(-2.5e-3, 2.5e-3, n, Boundary::Free);
+    let eos = crate::material::eos::build(&m.eos, &m)?;
+    let e0 = crate::solver::init::energy_for_temperature(&eos, m.density, 400.0);
+    let mut run = SolidRun::new(g.clone(), vec![m.clone()], true, false, 0.3, |x| {
+        (x[0].abs() < 0.5 * l).then_some(CellInit { body: 0, material: 0, rho: m.density, e_internal: e0, u: [0.0; 3] })
+    })?;
+    let crate::material::EosSpec::MieGruneisen { gamma0, .. } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
+    let p0_ref = gamma0 * m.density * heat_content(&m, 300.0, 400.0);
+    let st0 = eos.eval(m.density, e0);
+    let gm = crate::material::strength::StrengthModel::from_material(&m).ok_or("no strength model")?.shear_modulus(m.density, st0.p, st0.t);
+    let c_l = (st0.c * st0.c + 4.0 * gm / (3.0 * m.density)).sqrt();
+    let t_ref = l / (2.0 * c_l);
+    let cc = centre_columns(&g);
+    let centre = |r: &SolidRun| -> [f64; 3] {
+        let cols = r.columns();
+        let a = r.column(cc[0], &cols).unwrap_or([f64::NAN; 3]);
+        let b = r.column(cc[1], &cols).unwrap_or([f64::NAN; 3]);
+        [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])]
+    };
+    let p_init = centre(&run)[1];
+    let mut hist = vec![(0.0, centre(&run)[2])];
+    run.run_to(1.3 * t_ref, 200_000, |r| hist.push((r.st.time, centre(r)[2])))?;
+    let t_tension = first_rise(&hist, 0.0).ok_or("the centre never went into tension")?;
+    let rt = t0.elapsed().as_secs_f64();
+    let res = format!("{n}x2x2 ({} steps)", run.steps);
+    let c = n * 4;
+    Ok(vec![
+        metric("solid-heated-slab", &res, c, rt, "time_of_central_tension", t_tension, t_ref, rel(t_tension, t_ref), 0.02),
+        metric("solid-heated-slab", &res, c, rt, "initial_pressure", p_init, p0_ref, rel(p_init, p0_ref), 0.02),
+    ])
+}
+
+/// The spall pair of solid-heated-slab: the same slab without strength (fluid release:
+/// the centre tension is p0, held for L/c), Kanel damage on, heated at constant volume to
+/// p0 = `factor` σ*, σ* the tension that fractures in exactly the hold time L/c
+/// (`Kanel::time_to_fracture`). Returns (fractured count, mean |x|/L of the fractured
+/// particles' largest distance from the centre, first fracture time, reference fracture
+/// time L/(2c) + t_f(p0), peak centre tension, p0, run info).
+fn spall_slab(level: usize, factor: f64) -> Result<(usize, f64, f64, f64, f64, f64, String, usize, f64), String> {
+    check_level(level)?;
+    let t0 = Instant::now();
+    let n = 100 << level;
+    let m = crate::material::library::aluminium();
+    let l = 4e-3;
+    let g = grid_1d(-2.5e-3, 2.5e-3, n, Boundary::Free);
+    let kan = crate::material::damage::Kanel::from_material(&m).ok_or("aluminium has no damage model")?;
+    let crate::material::EosSpec::MieGruneisen { gamma0, c0, .. } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
+    // σ*: t_f(σ*) = L/c0 (t_f ∝ σ^−α)
+    let hold = l / c0;
+    let s_star = kan.spec.sigma_p * (kan.time_to_fracture(kan.spec.sigma_p) / hold).powf(1.0 / kan.spec.alpha);
+    let p0 = factor * s_star;
+    // isochoric at ρ0: p = Γ0 ρ0 e (the Hugoniot terms vanish)
+    let e0 = p0 / (gamma0 * m.density);
+    let mut run = SolidRun::new(g.clone(), vec![m.clone()], false, true, 0.3, |x| {
+        (x[0].abs() < 0.5 * l).then_some(CellInit { body: 0, material: 0, rho: m.density, e_internal: e0, u: [0.0; 3] })
+    })?;
+    let c_start = run.hydro.eos[0].eval(m.density, e0).c;
+    let t_meet = l / (2.0 * c_start);
+    let t_frac_ref = t_meet + kan.time_to_fracture(p0);
+    let cc = centre_columns(&g);
+    let mut first: Option<f64> = None;
+    let mut peak = 0.0f64;
+    run.run_to(1.2e-6, 200_000, |r| {
+        let cols = r.columns();
+        for &k in &cc {
+            if let Some(v) = r.column(k, &cols) {
+                peak = peak.max(-v[1]);
+            }
+        }
+        if first.is_none() && r.p().damage.as_ref().is_some_and(|d| d.fractured.iter().any(|&f| f != 0)) {
+            first = Some(r.st.time);
+        }
+    })?;
+    let p = run.p();
+    let d = p.damage.as_ref().ok_or("no damage fields")?;
+    let fr: Vec<usize> = (0..p.len()).filter(|&i| d.fractured[i] != 0).collect();
+    let far = fr.iter().map(|&i| p.x[0][i].abs() / l).fold(0.0, f64::max);
+    let rt = t0.elapsed().as_secs_f64();
+    Ok((fr.len(), far, first.unwrap_or(f64::NAN), t_frac_ref, peak, p0, format!("{n}x2x2 ({} steps)", run.steps), n * 4, rt))
+}
+
+/// solid-heated-slab spall pair: p0 = 0.8 σ* (no fracture) and 1.25 σ* (fracture at the
+/// centre: every fractured particle within ±10 % of L of it; first fracture time against
+/// L/(2c) + t_f(p0); the peak centre tension against p0).
+pub fn heated_slab_spall(level: usize) -> Result<Vec<Metric>, String> {
+    let case = "solid-heated-slab-spall";
+    let (nb, _, _, _, peak_b, p0_b, res_b, cells, rt_b) = spall_slab(level, 0.8)?;
+    let (na, far, t_first, t_ref, _, _, _res_a, _, rt_a) = spall_slab(level, 1.25)?;
+    let rt = rt_a + rt_b;
+    Ok(vec![
+        metric(case, &res_b, cells, rt, "first_fracture_time_above", t_first, t_ref, if t_first.is_finite() { rel(t_first, t_ref) } else { f64::INFINITY }, 0.05),
+        metric(case, &res_b, cells, rt, "peak_centre_tension_below", peak_b, p0_b, rel(peak_b, p0_b), 0.02),
+        metric(case, &res_b, cells, rt, "fractured_particles_below", nb as f64, 0.0, nb as f64, 0.0),
+        metric(case, &res_b, cells, rt, "fractured_particles_above_missing", (na == 0) as u8 as f64, 0.0, (na == 0) as u8 as f64, 0.0),
+        metric(case, &res_b, cells, rt, "fracture_extent_above_over_l", far, 0.0, far, 0.1),
+    ])
+}
+
+
+/// Peak of the finite-b hoop stress: (σ_θ,max in units of αE T0/(1−ν), its radius / σ),
+/// by golden-section search of [`gaussian_cylinder`] over r ∈ [σ, 5σ].
+pub fn gaussian_cylinder_peak_hoop_finite(b_over_sigma: f64) -> (f64, f64) {
+    let f = |r: f64| gaussian_cylinder(r, 1.0, 1.0, 1.0, 1.0, 0.0, Some(b_over_sigma)).1;
+    let (mut a, mut b) = (1.0f64, 5.0f64);
+    let gr = (5f64.sqrt() - 1.0) / 2.0;
+    for _ in 0..200 {
+        let c = b - gr * (b - a);
+        let d = a + gr * (b - a);
+        if f(c) > f(d) {
+            b = d
+        } else {
+            a = c
+        }
+    }
+    let r = 0.5 * (a + b);
+    (f(r), r)
+}
+
+/// solid-heated-cylinder (validation/solid-heated-cylinder): a graphite cylinder
+/// (b = 10 mm, constant Cp, elastic) heated instantaneously at constant volume to
+/// T = 300 K + T0 exp(−r²/2σ²), T0 = 50 K, σ = 1 mm, in plane strain (one periodic cell
+/// along the axis), free outer surface; 44·2^level cells over 22 mm. The waves are damped
+/// by du/dt = −u/τ_d, τ_d = 1 μs (the removed kinetic energy leaves the system, the
+/// internal energy and so the thermal strains are untouched), read at 25 μs = 25 τ_d: the
+/// slowest (fundamental radial) mode, period 2b/c_L ≈ 7.7 μs, decays as e^{−t/2τ_d}, to
+/// 4e-6 of its start. Reference: [`gaussian_cylinder`] with the finite b, with the moduli
+/// the scheme uses (K = ρ0 c0² of the EOS, G of the strength model: E = 9KG/(3K + G),
+/// ν = (3K − 2G)/(2(3K + G))) and the expansion the EOS implies, α = Γ0 ρ0 Cp/(3K), so that
+/// αE T0/(1−ν) = Γ0 ρ0 Cp T0 (1 − 2ν)/(1 − ν). Metrics: centre σ_xx, σ_yy (mean of the 4
+/// central particles vs the reference at their positions); the peak of σ_yy along the
+/// x axis (rows y = ±Δx/2; parabola through the largest value and its neighbours) and
+/// its radius.
+pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
+    check_level(level)?;
+    let t_start = Instant::now();
+    let n = 44 << level;
+    let half = 11e-3;
+    let dx = 2.0 * half / n as f64;
+    let mut g = Grid::new([-half, -half, 0.0], [dx; 3], [n, n, 1]);
+    g.boundary = [Boundary::Free, Boundary::Free, Boundary::Periodic];
+    let mut m = crate::material::library::graphite();
+    m.name = "graphite-const-cp".into();
+    let cp = 711.6;
+    m.heat_capacity = crate::material::Prop::Const(cp);
+    let (sig, t0, b) = (1e-3, 50.0, 10e-3);
+    let eos = crate::material::eos::build(&m.eos, &m)?;
+    let rho0 = m.density;
+    let e_of = |t: f64| crate::solver::init::energy_for_temperature(&eos, rho0, t);
+    let mut run = SolidRun::new(g.clone(), vec![m.clone()], true, false, 0.3, |x| {
+        let r2 = x[0] * x[0] + x[1] * x[1];
+        (r2 < b * b).then(|| CellInit { body: 0, material: 0, rho: rho0, e_internal: e_of(300.0 + t0 * (-r2 / (2.0 * sig * sig)).exp()), u: [0.0; 3] })
+    })?;
+    let crate::material::EosSpec::MieGruneisen { gamma0, c0, .. } = m.eos else { return Err("graphite: expected a Mie-Grüneisen EOS".into()) };
+    let kb = rho0 * c0 * c0;
+    let gm = crate::material::strength::StrengthModel::from_material(&m).ok_or("graphite has no strength model")?.shear_modulus(rho0, 0.0, 300.0);
+    let e_mod = 9.0 * kb * gm / (3.0 * kb + gm);
+    let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
+    let alpha = gamma0 * rho0 * cp / (3.0 * kb);
+    let unit = alpha * e_mod * t0 / (1.0 - nu);
+    let tau_d = 1e-6;
+    run.run_to(25e-6, 1_000_000, |r| {
+        let p = &mut r.st.particles;
+        let dt = r.last_dt;
+        let f = (-dt / tau_d).exp();
+        for i in 0..p.len() {
+            let u2 = p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2);
+            for a in 0..3 {
+                p.u[a][i] *= f;
+            }
+            p.e[i] -= 0.5 * u2 * (1.0 - f * f);
+        }
+    })?;
+    let g2 = run.st.grid.clone();
+    run.hydro.prepare(&g2, &mut run.st.particles);
+    let p = run.p();
+    let sf = p.strength.as_ref().ok_or("no strength fields")?;
+    let stress = |i: usize| (sf.s[0][i] - p.p[i], sf.s[1][i] - p.p[i]);
+    // the reference σ_xx, σ_yy at (x, y) from σ_r, σ_θ
+    let exact = |x: f64, y: f64| {
+        let r = (x * x + y * y).sqrt();
+        let (sr, st, _) = gaussian_cylinder(r, sig, 1.0, 1.0, 1.0, 0.0, Some(b));
+        let (c2, s2) = if r > 0.0 { (x * x / (r * r), y * y / (r * r)) } else { (0.5, 0.5) };
+        (unit * (sr * c2 + st * s2), unit * (sr * s2 + st * c2))
+    };
+    let (mut cn, mut cr, mut k) = (0.0, 0.0, 0.0);
+    for i in 0..p.len() {
+        if p.x[0][i].abs() < dx && p.x[1][i].abs() < dx {
+            let (sx, sy) = stress(i);
+            let (ex, ey) = exact(p.x[0][i], p.x[1][i]);
+            cn += 0.5 * (sx + sy);
+            cr += 0.5 * (ex + ey);
+            k += 1.0;
+        }
+    }
+    if k == 0.0 {
+        return Err("no particle at the centre".into());
+    }
+    let (centre, centre_ref) = (cn / k, cr / k);
+    // σ_yy along the x axis, per x column (rows y = ±Δx/2)
+    let mut row = vec![(0.0, 0.0, 0.0); n];
+    for i in 0..p.len() {
+        if p.x[1][i].abs() < dx && p.x[0][i] > 0.0 {
+            let ix = ((p.x[0][i] + half) / dx) as usize;
+            if ix < n {
+                let (_, sy) = stress(i);
+                row[ix].0 += p.x[0][i];
+                row[ix].1 += sy;
+                row[ix].2 += 1.0;
+            }
+        }
+    }
+    let pts: Vec<(f64, f64)> = row.iter().filter(|v| v.2 > 0.0).map(|v| (v.0 / v.2, v.1 / v.2)).collect();
+    let km = (0..pts.len()).max_by(|&a, &b| pts[a].1.total_cmp(&pts[b].1)).ok_or("no particles on the x axis")?;
+    if km == 0 || km + 1 >= pts.len() {
+        return Err("hoop stress peak at the end of the row".into());
+    }
+    // parabola through three points
+    let (x0, y0, x1, y1, x2, y2) = (pts[km - 1].0, pts[km - 1].1, pts[km].0, pts[km].1, pts[km + 1].0, pts[km + 1].1);
+    let d1 = (y1 - y0) / (x1 - x0);
+    let d2 = (y2 - y1) / (x2 - x1);
+    let a2 = (d2 - d1) / (x2 - x0);
+    let (r_pk, s_pk) = if a2 < 0.0 {
+        let xv = 0.5 * (x0 + x1) - d1 / (2.0 * a2);
+        (xv, y1 + d1 * (xv - x1) + a2 * (xv - x0) * (xv - x1))
+    } else {
+        (x1, y1)
+    };
+    let (c_pk, r_ref) = gaussian_cylinder_peak_hoop_finite(b / sig);
+    let s_ref = c_pk * unit;
+    let r_ref = r_ref * sig;
+    let rt = t_start.elapsed().as_secs_f64();
+    let res = format!("{n}x{n}x1 ({} steps)", run.steps);
+    let c = n * n;
+    let case = "solid-heated-cylinder";
+    Ok(vec![
+        metric(case, &res, c, rt, "centre_stress", centre, centre_ref, rel(centre, centre_ref), 0.05),
+        metric(case, &res, c, rt, "peak_hoop_stress", s_pk, s_ref, rel(s_pk, s_ref), 0.05),
+        metric(case, &res, c, rt, "peak_hoop_radius", r_pk, r_ref, rel(r_pk, r_ref), 0.05),
+    ])
+}
+
+
+/// solid-flyer-plate (validation/solid-flyer-plate): a 2 mm aluminium 6061-T6 flyer at
+/// 400 m/s onto a 4 mm target of the same (Steinberg–Guinan strength, Kanel damage),
+/// outflow faces, 180·2^level cells over 9 mm. The free-surface velocity u_fs (mean u_x
+/// of the target's particles within Δx of its rear face) gives: the HEL step (mean over
+/// the middle 40 % of the interval between the elastic and plastic arrivals of the
+/// reference), the peak (median over [t_p + 0.15, t_p + 0.55] μs), and the spall
+/// pull-back Δu_fs = peak − the minimum after it. References: [`elastic_plastic_piston`]
+/// for the symmetric impact (particle velocity 200 m/s; u_fs,HEL = 2 u_HEL, acoustic
+/// doubling), 2 × 200 m/s for the peak, and Δu_fs = 2 σ_p/(ρ0 c0)
+/// ([`spall_strength_from_pullback`], σ_p the Kanel spall strength at its calibration rate —
+/// an estimate, 15 %). Also the spall plane: the Lagrangian (mass) coordinate of the first
+/// fractured particles in the target against its middle, 2 mm (within ±0.5 mm).
+pub fn flyer_plate(level: usize) -> Result<Vec<Metric>, String> {
+    check_level(level)?;
+    let t_start = Instant::now();
+    let n = 180 << level;
+    let m = crate::material::library::aluminium();
+    let g = grid_1d(-3e-3, 6e-3, n, Boundary::Outflow);
+    let dx = g.dx[0];
+    let eos = crate::material::eos::build(&m.eos, &m)?;
+    let e0 = crate::solver::init::energy_for_temperature(&eos, m.density, 300.0);
+    let mut run = SolidRun::new(g, vec![m.clone()], true, true, 0.3, |x| {
+        if x[0] > -2e-3 && x[0] < 0.0 {
+            Some(CellInit { body: 0, material: 0, rho: m.density, e_internal: e0, u: [400.0, 0.0, 0.0] })
+        } else if x[0] > 0.0 && x[0] < 4e-3 {
+            Some(CellInit { body: 1, material: 0, rho: m.density, e_internal: e0, u: [0.0; 3] })
+        } else {
+            None
+        }
+    })?;
+    let crate::material::EosSpec::MieGruneisen { gamma0, c0, s: slope } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
+    let crate::material::StrengthSpec::SteinbergGuinan { g0, y0, .. } = m.strength.clone().ok_or("no strength")? else { return Err("aluminium: expected Steinberg-Guinan".into()) };
+    let pm = PistonMaterial { g: g0, y: y0, rho0: m.density, gamma0, c0, s: slope };
+    let reference = elastic_plastic_piston(&pm, 200.0, StrainMeasure::Logarithmic)?;
+    let kan = crate::material::damage::Kanel::from_material(&m).ok_or("aluminium has no damage model")?;
+    let pullback_ref = 2.0 * kan.spec.sigma_p / (m.density * c0);
+    let (t_e, t_p) = (4e-3 / reference.elastic_speed, 4e-3 / reference.plastic_speed);
+    let mut ufs: Vec<(f64, f64)> = Vec::new();
+    let mut spall_x: Option<f64> = None;
+    run.run_to(2.5e-6, 1_000_000, |r| {
+        let p = r.p();
+        let xr = (0..p.len()).filter(|&i| p.body[i] == 1).map(|i| p.x[0][i] + 0.5 * p.h[0][i]).fold(f64::NEG_INFINITY, f64::max);
+        let (mut mu, mut mm) = (0.0, 0.0);
+        for i in 0..p.len() {
+            if p.body[i] == 1 && p.x[0][i] > xr - dx {
+                mu += p.mass[i] * p.u[0][i];
+                mm += p.mass[i];
+            }
+        }
+        ufs.push((r.st.time, mu / mm.max(1e-300)));
+        if spall_x.is_none() {
+            if let Some(d) = p.damage.as_ref() {
+                let fr: Vec<usize> = (0..p.len()).filter(|&i| d.fractured[i] != 0 && p.body[i] == 1).collect();
+                if !fr.is_empty() {
+                    // Lagrangian coordinate: target mass to the left per unit area / ρ0
+                    let area = r.st.grid.dx[1] * r.st.grid.dx[2] * 4.0;
+                    let mut lag = 0.0;
+                    for &i in &fr {
+                        let left: f64 = (0..p.len()).filter(|&j| p.body[j] == 1 && p.x[0][j] < p.x[0][i]).map(|j| p.mass[j]).sum::<f64>() + 0.5 * p.mass[i];
+                        lag += left / (m.density * area);
+                    }
+                    spall_x = Some(lag / fr.len() as f64);
+                }
+            }
+        }
+    })?;
+    let window = |a: f64, b: f64| -> Vec<f64> { ufs.iter().filter(|q| q.0 >= a && q.0 <= b).map(|q| q.1).collect() };
+    let w = t_p - t_e;
+    let hel_v = window(t_e + 0.3 * w, t_p - 0.3 * w);
+    let hel = hel_v.iter().sum::<f64>() / hel_v.len().max(1) as f64;
+    let mut pk = window(t_p + 0.15e-6, t_p + 0.55e-6);
+    pk.sort_by(f64::total_cmp);
+    let peak = pk.get(pk.len() / 2).copied().unwrap_or(f64::NAN);
+    let after: Vec<f64> = window(t_p + 0.55e-6, 2.5e-6);
+    let u_min = after.iter().cloned().fold(f64::INFINITY, f64::min);
+    let pullback = peak - u_min;
+    let rt = t_start.elapsed().as_secs_f64();
+    let res = format!("{n}x2x2 ({} steps)", run.steps);
+    let c = n * 4;
+    let case = "solid-flyer-plate";
+    let hel_ref = 2.0 * reference.elastic_velocity;
+    let sx = spall_x.unwrap_or(f64::NAN);
+    Ok(vec![
+        metric(case, &res, c, rt, "peak_free_surface_velocity", peak, 400.0, rel(peak, 400.0), 0.02),
+        metric(case, &res, c, rt, "hel_free_surface_velocity", hel, hel_ref, rel(hel, hel_ref), 0.05),
+        metric(case, &res, c, rt, "spall_pullback", pullback, pullback_ref, rel(pullback, pullback_ref), 0.15),
+        metric(case, &res, c, rt, "spall_plane_lagrangian", sx, 2e-3, if sx.is_finite() { (sx - 2e-3).abs() / 2e-3 } else { f64::INFINITY }, 0.25),
+    ])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

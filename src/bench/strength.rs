@@ -1,0 +1,157 @@
+//! Strength + damage benchmark (issue 6, `fpic bench hydro --strength`): the cost of the
+//! solid model relative to pure hydro on the same problem in the same process. An
+//! aluminium 6061-T6 block (Steinberg–Guinan strength with work hardening, Kanel spall
+//! damage, `material::library::aluminium`) fills a periodic n³ box of 0.1 mm cells; its
+//! central half-size cube starts heated at constant volume to ≈ 3 GPa (ten times the HEL
+//! pressure), so the compression yields (radial return with hardening) and the releases
+//! meeting in the corners put the matter in tension (pore growth). The same initial state
+//! runs (a) as pure hydro (no deviator, no damage fields) and (b) with the solver's
+//! strength hook and damage stage; each reports particle-steps per second after two
+//! warm-up steps, and (b) its ratio of seconds per particle-step to (a) and the memory
+//! per cell with the strength (7 f64) and damage (2 f64 + 1 byte) particle fields.
+
+use crate::grid::{Boundary, Grid};
+use crate::hydro::{HydroParams, HydroStage};
+use crate::material::library;
+use crate::particles::init::{fill, CellInit};
+use crate::particles::{DamageFields, Particles, StrengthFields};
+use crate::solver::stage::{Stage, State};
+use crate::solver::stages::{DamageStage, StrengthHook};
+use std::time::Instant;
+
+/// One configuration: (seconds per particle-step, particle-steps, seconds, bytes per cell,
+/// seconds in the damage stage).
+struct Timing {
+    per_ps: f64,
+    particle_steps: usize,
+    seconds: f64,
+    bytes_per_cell: f64,
+    damage_seconds: f64,
+    particles: usize,
+}
+
+fn run_config(n: usize, steps: usize, solid: bool) -> Result<Timing, String> {
+    let dx = 1e-4;
+    let mut g = Grid::new([0.0; 3], [dx; 3], [n; 3]);
+    g.boundary = [Boundary::Periodic; 3];
+    let al = library::aluminium();
+    let mats = vec![al.clone()];
+    let mut hydro = HydroStage::new(&g, &mats, HydroParams::default())?;
+    if solid {
+        hydro = hydro.with_deviator(Box::new(StrengthHook::new(&mats)?));
+    }
+    let side = n as f64 * dx;
+    // Γ0 ρ0 e = 3 GPa at ρ0
+    let e_hot = 3e9 / (2.0 * al.density);
+    let mut p = fill(&g, &hydro.eos, |x| {
+        let hot = x.iter().all(|&v| (v - 0.5 * side).abs() < 0.25 * side);
+        Some(CellInit { body: 0, material: 0, rho: al.density, e_internal: if hot { e_hot } else { 0.0 }, u: [0.0; 3] })
+    })?;
+    let np = p.len();
+    let mut damage = None;
+    if solid {
+        p.strength = Some(StrengthFields { s: std::array::from_fn(|_| vec![0.0; np]), eps_p: vec![0.0; np] });
+        let vp0 = al.damage.as_ref().map(|d| d.vp0).unwrap_or(0.0);
+        p.damage = Some(DamageFields { vp: vec![vp0; np], sigma_max: vec![0.0; np], fractured: vec![0; np] });
+        damage = Some(DamageStage::new(&mats)?);
+    }
+    let mut st = State {
+        grid: g.clone(),
+        materials: mats,
+        particles: p,
+        time: 0.0,
+        step: 0,
+        pulse: 0,
+        deposited_energy: 0.0,
+        escaped_energy: 0.0,
+        deposited_per_cell: None,
+        boundary_energy_loss: 0.0,
+    };
+    let mut damage_seconds = 0.0;
+    let mut one = |st: &mut State, hydro: &mut HydroStage, damage: &mut Option<DamageStage>, timed: bool| -> Result<usize, String> {
+        let (dt, _) = hydro.cfl_limit(&st.grid, &st.particles);
+        let np = st.particles.len();
+        hydro.run(st, dt).map_err(|e| e.to_string())?;
+        if let Some(d) = damage.as_mut() {
+            let t = Instant::now();
+            d.run(st, dt).map_err(|e| e.to_string())?;
+            if timed {
+                damage_seconds += t.elapsed().as_secs_f64();
+            }
+        }
+        st.time += dt;
+        Ok(np)
+    };
+    for _ in 0..2 {
+        one(&mut st, &mut hydro, &mut damage, false)?;
+    }
+    let t0 = Instant::now();
+    let mut ps = 0usize;
+    for _ in 0..steps {
+        ps += one(&mut st, &mut hydro, &mut damage, true)?;
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let p: &Particles = &st.particles;
+    let fields = p.strength.as_ref().map(|s| s.s.iter().map(|v| v.capacity() * 8).sum::<usize>() + s.eps_p.capacity() * 8).unwrap_or(0)
+        + p.damage.as_ref().map(|d| d.vp.capacity() * 8 + d.sigma_max.capacity() * 8 + d.fractured.capacity()).unwrap_or(0);
+    let bytes_per_cell = hydro.bytes_per_cell(&g, p) + fields as f64 / g.cells() as f64;
+    Ok(Timing { per_ps: seconds / ps as f64, particle_steps: ps, seconds, bytes_per_cell, damage_seconds, particles: p.len() })
+}
+
+/// Pure hydro and hydro + strength + damage on n³ cells, `steps` timed steps each, with
+/// `threads` threads: one JSON object.
+pub fn run_one(n: usize, steps: usize, threads: usize) -> Result<serde_json::Value, String> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+    pool.install(|| {
+        let h = run_config(n, steps, false)?;
+        let s = run_config(n, steps, true)?;
+        Ok(serde_json::json!({
+            "benchmark": "hydro-strength-damage",
+            "threads": threads,
+            "cells": n * n * n,
+            "particles": s.particles,
+            "steps": steps,
+            "hydro_seconds": h.seconds,
+            "hydro_particle_steps_per_s": h.particle_steps as f64 / h.seconds,
+            "strength_damage_seconds": s.seconds,
+            "strength_damage_particle_steps_per_s": s.particle_steps as f64 / s.seconds,
+            "damage_stage_seconds": s.damage_seconds,
+            "cost_ratio": s.per_ps / h.per_ps,
+            "cost_ratio_goal": 1.6,
+            "bytes_per_cell_hydro": h.bytes_per_cell,
+            "bytes_per_cell": s.bytes_per_cell,
+            "bytes_per_cell_goal": 400.0,
+        }))
+    })
+}
+
+/// The benchmark on 64³: with `threads` = None, one run on 1 thread and one on all cores.
+pub fn run(threads: Option<usize>) -> Vec<serde_json::Value> {
+    let list = match threads {
+        Some(t) => vec![t.max(1)],
+        None => {
+            let all = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+            if all > 1 {
+                vec![1, all]
+            } else {
+                vec![1]
+            }
+        }
+    };
+    list.into_iter()
+        .map(|t| run_one(64, 10, t).unwrap_or_else(|e| serde_json::json!({ "benchmark": "hydro-strength-damage", "threads": t, "error": e })))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn small_run_reports_the_ratio_and_memory() {
+        let v = super::run_one(8, 2, 1).unwrap();
+        let r = v["cost_ratio"].as_f64().unwrap();
+        assert!(r.is_finite() && r > 0.0, "{v}");
+        // strength and damage add 7×8 + 2×8 + 1 bytes per particle, one particle per cell
+        let extra = v["bytes_per_cell"].as_f64().unwrap() - v["bytes_per_cell_hydro"].as_f64().unwrap();
+        assert!(extra >= 73.0, "{v}");
+    }
+}
