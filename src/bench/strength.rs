@@ -7,8 +7,9 @@
 //! meeting in the corners put the matter in tension (pore growth). The same initial state
 //! runs (a) as pure hydro (no deviator, no damage fields) and (b) with the solver's
 //! strength hook and damage stage; each reports particle-steps per second after two
-//! warm-up steps, and (b) its ratio of seconds per particle-step to (a) and the memory
-//! per cell with the strength (7 f64) and damage (2 f64 + 1 byte) particle fields.
+//! warm-up steps, and (b) its ratio of seconds per particle-step to (a) (`cost_ratio`:
+//! median step; `cost_ratio_fastest_step`: fastest step of each) and the memory per cell
+//! with the strength (7 f64) and damage (2 f64 + 1 byte) particle fields.
 
 use crate::grid::{Boundary, Grid};
 use crate::hydro::{HydroParams, HydroStage};
@@ -19,10 +20,12 @@ use crate::solver::stage::{Stage, State};
 use crate::solver::stages::{DamageStage, StrengthHook};
 use std::time::Instant;
 
-/// One configuration: (seconds per particle-step, particle-steps, seconds, bytes per cell,
-/// seconds in the damage stage).
+/// One configuration's timing.
 struct Timing {
+    /// Seconds per particle-step of the median and of the fastest step (robust to a
+    /// loaded machine: a step slowed by other work does not move them much).
     per_ps: f64,
+    per_ps_min: f64,
     particle_steps: usize,
     seconds: f64,
     bytes_per_cell: f64,
@@ -87,15 +90,20 @@ fn run_config(n: usize, steps: usize, solid: bool) -> Result<Timing, String> {
     }
     let t0 = Instant::now();
     let mut ps = 0usize;
+    let mut per_step = Vec::with_capacity(steps);
     for _ in 0..steps {
-        ps += one(&mut st, &mut hydro, &mut damage, true)?;
+        let t = Instant::now();
+        let np = one(&mut st, &mut hydro, &mut damage, true)?;
+        per_step.push(t.elapsed().as_secs_f64() / np as f64);
+        ps += np;
     }
     let seconds = t0.elapsed().as_secs_f64();
+    per_step.sort_by(f64::total_cmp);
     let p: &Particles = &st.particles;
     let fields = p.strength.as_ref().map(|s| s.s.iter().map(|v| v.capacity() * 8).sum::<usize>() + s.eps_p.capacity() * 8).unwrap_or(0)
         + p.damage.as_ref().map(|d| d.vp.capacity() * 8 + d.sigma_max.capacity() * 8 + d.fractured.capacity()).unwrap_or(0);
     let bytes_per_cell = hydro.bytes_per_cell(&g, p) + fields as f64 / g.cells() as f64;
-    Ok(Timing { per_ps: seconds / ps as f64, particle_steps: ps, seconds, bytes_per_cell, damage_seconds, particles: p.len() })
+    Ok(Timing { per_ps: per_step[per_step.len() / 2], per_ps_min: per_step[0], particle_steps: ps, seconds, bytes_per_cell, damage_seconds, particles: p.len() })
 }
 
 /// Pure hydro and hydro + strength + damage on n³ cells, `steps` timed steps each, with
@@ -117,6 +125,7 @@ pub fn run_one(n: usize, steps: usize, threads: usize) -> Result<serde_json::Val
             "strength_damage_particle_steps_per_s": s.particle_steps as f64 / s.seconds,
             "damage_stage_seconds": s.damage_seconds,
             "cost_ratio": s.per_ps / h.per_ps,
+            "cost_ratio_fastest_step": s.per_ps_min / h.per_ps_min,
             "cost_ratio_goal": 1.6,
             "bytes_per_cell_hydro": h.bytes_per_cell,
             "bytes_per_cell": s.bytes_per_cell,

@@ -738,7 +738,8 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
 }
 
 /// Evaluate the EOS for every particle: p, c, T from (ρ, e − u²/2), with floors applied
-/// and counted (density, internal energy, sound speed).
+/// and counted (density, internal energy, sound speed); a fractured particle (Kanel spall,
+/// `material::damage`) keeps p ≥ 0 (it carries no tension).
 pub fn eos_pass(parts: &mut Particles, eos: &[EosModel], rho_ref: &[f64], floors: &Floors) -> FloorCounts {
     let len = parts.len();
     let rho = SyncPtr(parts.rho.as_mut_ptr());
@@ -748,6 +749,8 @@ pub fn eos_pass(parts: &mut Particles, eos: &[EosModel], rho_ref: &[f64], floors
     let t = SyncPtr(parts.temperature.as_mut_ptr());
     let u = [&parts.u[0], &parts.u[1], &parts.u[2]];
     let mat = &parts.material;
+    // a fractured particle (spall damage) carries no tension: p ≥ 0
+    let fractured = parts.damage.as_ref().map(|d| d.fractured.as_slice());
     (0..len.div_ceil(CHUNK))
         .into_par_iter()
         .map(|ch| {
@@ -778,7 +781,7 @@ pub fn eos_pass(parts: &mut Particles, eos: &[EosModel], rho_ref: &[f64], floors
                         cs = floors.sound_speed;
                         fc.sound_speed += 1;
                     }
-                    p.set(i, s.p);
+                    p.set(i, if fractured.is_some_and(|f| f[i] != 0) { s.p.max(0.0) } else { s.p });
                     c.set(i, cs);
                     t.set(i, s.t);
                 }

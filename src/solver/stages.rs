@@ -88,6 +88,11 @@ impl Stage for DamageStage {
         let Some(dm) = p.damage.as_mut() else { return Ok(()) };
         for i in 0..n {
             let Some(k) = &self.models[p.material[i] as usize] else { continue };
+            // the flag follows the pore volume, which the remap averages by mass: a
+            // particle merged from fractured and intact pieces is fractured only when its
+            // mean porosity is critical (the remap's max-merge of the flag would spread
+            // fracture by one cell per step)
+            dm.fractured[i] = (dm.vp[i] >= k.spec.vp_crit * (1.0 - 1e-9)) as u8;
             let mut s6 = match &p.strength {
                 Some(sf) => [sf.s[0][i], sf.s[1][i], sf.s[2][i], sf.s[3][i], sf.s[4][i], sf.s[5][i]],
                 None => [0.0; 6],

@@ -31,12 +31,15 @@ pub fn cases() -> Vec<Case> {
         c("hydro-stiff-contact", false, None, hydro::stiff_contact),
         c("hydro-extremes", false, None, hydro::extremes),
         c("hydro-elastic-wave", false, None, hydro::elastic_wave),
-        c("solid-elastic-wave", true, Some(0.5), solid::elastic_wave_tungsten),
-        c("solid-piston", true, Some(0.5), solid::piston),
-        c("solid-heated-slab", true, Some(0.5), solid::heated_slab_case),
-        c("solid-heated-slab-spall", true, None, solid::heated_slab_spall),
-        c("solid-heated-cylinder", false, Some(1.0), solid::heated_cylinder),
-        c("solid-flyer-plate", false, Some(0.5), solid::flyer_plate),
+        // solid cases (issue 6): the 1D ones run n×2×2 cells, so the harness's
+        // h = cells^(−1/3) makes its order 3× the order in Δx (the cylinder, n×n×1: 1.5×);
+        // the minimums below are the READMEs' orders in Δx times that factor
+        c("solid-elastic-wave", true, Some(1.5), solid::elastic_wave_tungsten),
+        c("solid-piston", false, Some(1.5), solid::piston),
+        c("solid-heated-slab", false, Some(1.5), solid::heated_slab_case),
+        c("solid-heated-slab-spall", false, None, solid::heated_slab_spall),
+        c("solid-heated-cylinder", false, Some(1.5), solid::heated_cylinder),
+        c("solid-flyer-plate", false, Some(1.5), solid::flyer_plate),
         c("thermal-gaussian-2d", true, Some(1.8), thermal::gaussian_2d),
         c("thermal-gaussian-3d", false, Some(1.8), thermal::gaussian_3d),
         c("thermal-slab-fixed", true, None, thermal::slab_fixed),

@@ -389,7 +389,13 @@ impl SolidRun {
         let m = p.material[i] as usize;
         let ke = 0.5 * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2));
         let eos = &self.hydro.eos[m];
-        eos.eval(p.rho[i], (p.e[i] - ke).max(eos.min_energy(p.rho[i]))).p
+        let pr = eos.eval(p.rho[i], (p.e[i] - ke).max(eos.min_energy(p.rho[i]))).p;
+        // as the hydro's EOS pass: a fractured particle carries no tension
+        if p.damage.as_ref().is_some_and(|d| d.fractured[i] != 0) {
+            pr.max(0.0)
+        } else {
+            pr
+        }
     }
 
     /// Deviator component `k` (Voigt) of particle `i` (0 without strength).
@@ -624,19 +630,42 @@ pub fn heated_slab_case(level: usize) -> Result<Vec<Metric>, String> {
     ])
 }
 
+/// Outcome of one run of the spall pair ([`spall_slab`]).
+struct SpallRun {
+    /// Fractured particles at the end.
+    fractured: usize,
+    /// Largest |x|/L of the fractured particles at t_meet + 0.8 L/c (end of the first
+    /// tension episode, before the spalled halves ring).
+    extent: f64,
+    /// The model's fracture zone half-width / L: the points whose tension lasts ≥ t_f(p0),
+    /// (L − c t_f)/(2L) (the tension at x lasts (L − 2|x|)/c; the relief wave from the
+    /// centre spall arrives just as the damage there completes, so this is an upper bound).
+    extent_ref: f64,
+    /// Largest |x| of the first fractured particles, in cells.
+    first_offset_cells: f64,
+    first_time: f64,
+    /// L/(2c) + t_f(p0).
+    first_time_ref: f64,
+    /// Centre tension, median over the middle 60 % of the hold (Pa).
+    tension: f64,
+    p0: f64,
+    res: String,
+    cells: usize,
+    runtime: f64,
+}
+
 /// The spall pair of solid-heated-slab: the same slab without strength (fluid release:
 /// the centre tension is p0, held for L/c), Kanel damage on, heated at constant volume to
-/// p0 = `factor` σ*, σ* the tension that fractures in exactly the hold time L/c
-/// (`Kanel::time_to_fracture`). Returns (fractured count, mean |x|/L of the fractured
-/// particles' largest distance from the centre, first fracture time, reference fracture
-/// time L/(2c) + t_f(p0), peak centre tension, p0, run info).
-fn spall_slab(level: usize, factor: f64) -> Result<(usize, f64, f64, f64, f64, f64, String, usize, f64), String> {
+/// p0 = `factor` σ*, σ* the tension that fractures in exactly the hold time L/c0
+/// (`Kanel::time_to_fracture`).
+fn spall_slab(level: usize, factor: f64) -> Result<SpallRun, String> {
     check_level(level)?;
     let t0 = Instant::now();
     let n = 100 << level;
     let m = crate::material::library::aluminium();
     let l = 4e-3;
     let g = grid_1d(-2.5e-3, 2.5e-3, n, Boundary::Free);
+    let dx = g.dx[0];
     let kan = crate::material::damage::Kanel::from_material(&m).ok_or("aluminium has no damage model")?;
     let crate::material::EosSpec::MieGruneisen { gamma0, c0, .. } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
     // σ*: t_f(σ*) = L/c0 (t_f ∝ σ^−α)
@@ -648,48 +677,71 @@ fn spall_slab(level: usize, factor: f64) -> Result<(usize, f64, f64, f64, f64, f
     let mut run = SolidRun::new(g.clone(), vec![m.clone()], false, true, 0.3, |x| {
         (x[0].abs() < 0.5 * l).then_some(CellInit { body: 0, material: 0, rho: m.density, e_internal: e0, u: [0.0; 3] })
     })?;
-    let c_start = run.hydro.eos[0].eval(m.density, e0).c;
-    let t_meet = l / (2.0 * c_start);
-    let t_frac_ref = t_meet + kan.time_to_fracture(p0);
+    let c = run.hydro.eos[0].eval(m.density, e0).c;
+    let t_meet = l / (2.0 * c);
+    let t_f = kan.time_to_fracture(p0);
     let cc = centre_columns(&g);
-    let mut first: Option<f64> = None;
-    let mut peak = 0.0f64;
+    let (mut first, mut first_offset, mut extent) = (None, f64::NAN, 0.0f64);
+    let mut tension: Vec<f64> = Vec::new();
+    let fractured_x = |r: &SolidRun| -> Vec<f64> {
+        let p = r.p();
+        p.damage.as_ref().map(|d| (0..p.len()).filter(|&i| d.fractured[i] != 0).map(|i| p.x[0][i]).collect()).unwrap_or_default()
+    };
     run.run_to(1.2e-6, 200_000, |r| {
-        let cols = r.columns();
-        for &k in &cc {
-            if let Some(v) = r.column(k, &cols) {
-                peak = peak.max(-v[1]);
-            }
+        let t = r.st.time;
+        if t > t_meet + 0.2 * hold && t < t_meet + 0.8 * hold {
+            let cols = r.columns();
+            let v: Vec<f64> = cc.iter().filter_map(|&k| r.column(k, &cols).map(|v| -v[1])).collect();
+            tension.push(v.iter().sum::<f64>() / v.len().max(1) as f64);
         }
-        if first.is_none() && r.p().damage.as_ref().is_some_and(|d| d.fractured.iter().any(|&f| f != 0)) {
-            first = Some(r.st.time);
+        let xs = fractured_x(r);
+        if first.is_none() && !xs.is_empty() {
+            first = Some(t);
+            first_offset = xs.iter().map(|x| x.abs()).fold(0.0, f64::max) / dx;
+        }
+        if t <= t_meet + 0.8 * hold {
+            extent = xs.iter().map(|x| x.abs() / l).fold(extent, f64::max);
         }
     })?;
-    let p = run.p();
-    let d = p.damage.as_ref().ok_or("no damage fields")?;
-    let fr: Vec<usize> = (0..p.len()).filter(|&i| d.fractured[i] != 0).collect();
-    let far = fr.iter().map(|&i| p.x[0][i].abs() / l).fold(0.0, f64::max);
-    let rt = t0.elapsed().as_secs_f64();
-    Ok((fr.len(), far, first.unwrap_or(f64::NAN), t_frac_ref, peak, p0, format!("{n}x2x2 ({} steps)", run.steps), n * 4, rt))
+    let fractured = fractured_x(&run).len();
+    tension.sort_by(f64::total_cmp);
+    Ok(SpallRun {
+        fractured,
+        extent,
+        extent_ref: ((l - c * t_f) / (2.0 * l)).max(0.0),
+        first_offset_cells: first_offset,
+        first_time: first.unwrap_or(f64::NAN),
+        first_time_ref: t_meet + t_f,
+        tension: tension.get(tension.len() / 2).copied().unwrap_or(f64::NAN),
+        p0,
+        res: format!("{n}x2x2 ({} steps)", run.steps),
+        cells: n * 4,
+        runtime: t0.elapsed().as_secs_f64(),
+    })
 }
 
-/// solid-heated-slab spall pair: p0 = 0.8 σ* (no fracture) and 1.25 σ* (fracture at the
-/// centre: every fractured particle within ±10 % of L of it; first fracture time against
-/// L/(2c) + t_f(p0); the peak centre tension against p0).
+/// solid-heated-slab spall pair: p0 = 0.8 σ* — no fracture, and the centre tension is
+/// p0; p0 = 1.25 σ* — fracture, first at the centre (within a cell of it), confined to
+/// the model's zone (within 2 % of L of [`SpallRun::extent_ref`]), first fracture time
+/// against L/(2c) + t_f(p0).
 pub fn heated_slab_spall(level: usize) -> Result<Vec<Metric>, String> {
     let case = "solid-heated-slab-spall";
-    let (nb, _, _, _, peak_b, p0_b, res_b, cells, rt_b) = spall_slab(level, 0.8)?;
-    let (na, far, t_first, t_ref, _, _, _res_a, _, rt_a) = spall_slab(level, 1.25)?;
-    let rt = rt_a + rt_b;
+    let b = spall_slab(level, 0.8)?;
+    let a = spall_slab(level, 1.25)?;
+    let rt = a.runtime + b.runtime;
+    let (res, cells) = (&b.res, b.cells);
+    let missing = (a.fractured == 0) as u8 as f64;
+    let t_err = if a.first_time.is_finite() { rel(a.first_time, a.first_time_ref) } else { f64::INFINITY };
+    let off = if a.first_offset_cells.is_finite() { a.first_offset_cells } else { f64::INFINITY };
     Ok(vec![
-        metric(case, &res_b, cells, rt, "first_fracture_time_above", t_first, t_ref, if t_first.is_finite() { rel(t_first, t_ref) } else { f64::INFINITY }, 0.05),
-        metric(case, &res_b, cells, rt, "peak_centre_tension_below", peak_b, p0_b, rel(peak_b, p0_b), 0.02),
-        metric(case, &res_b, cells, rt, "fractured_particles_below", nb as f64, 0.0, nb as f64, 0.0),
-        metric(case, &res_b, cells, rt, "fractured_particles_above_missing", (na == 0) as u8 as f64, 0.0, (na == 0) as u8 as f64, 0.0),
-        metric(case, &res_b, cells, rt, "fracture_extent_above_over_l", far, 0.0, far, 0.1),
+        metric(case, res, cells, rt, "centre_tension_below", b.tension, b.p0, rel(b.tension, b.p0), 0.02),
+        metric(case, res, cells, rt, "fractured_particles_below", b.fractured as f64, 0.0, b.fractured as f64, 0.0),
+        metric(case, res, cells, rt, "fracture_missing_above", missing, 0.0, missing, 0.0),
+        metric(case, res, cells, rt, "first_fracture_offset_cells_above", off, 0.5, (off - 0.5).max(0.0), 0.5),
+        metric(case, res, cells, rt, "fracture_extent_over_l_above", a.extent, a.extent_ref, (a.extent - a.extent_ref).max(0.0), 0.02),
+        metric(case, res, cells, rt, "first_fracture_time_above", a.first_time, a.first_time_ref, t_err, 0.05),
     ])
 }
-
 
 /// Peak of the finite-b hoop stress: (σ_θ,max in units of αE T0/(1−ν), its radius / σ),
 /// by golden-section search of [`gaussian_cylinder`] over r ∈ [σ, 5σ].

@@ -1,0 +1,76 @@
+//! Coarse levels of the solid validation cases (issue 6) that pass there; every level,
+//! with the observed orders, runs in `fpic validate --case solid`.
+use fpic::validate::solid::*;
+
+fn check(ms: &[Metric], names: &[&str]) {
+    for m in ms {
+        eprintln!("{} {} {}: value {:.6e} ref {:.6e} err {:.3e} tol {:.1e} ({:.2} s)", m.case, m.resolution, m.metric, m.value, m.reference, m.error, m.tolerance, m.runtime_s);
+    }
+    for n in names {
+        let m = ms.iter().find(|m| m.metric == *n).unwrap_or_else(|| panic!("metric {n} missing"));
+        assert!(m.error <= m.tolerance, "{} {}: error {} > {}", m.case, m.metric, m.error, m.tolerance);
+    }
+}
+
+#[test]
+fn piston_coarse_wave_speeds_and_plastic_state() {
+    // the elastic plateau (pressure, HEL stress) reaches its 3 % at level 1–2 (0.7 % at
+    // level 2); at level 0 it is 8.6 % high (the precursor is 22 cells ahead of the shock)
+    check(&piston(0).unwrap(), &["plastic_pressure", "elastic_speed_wall_frame", "plastic_speed_wall_frame"]);
+}
+
+#[test]
+fn heated_slab_coarse_initial_pressure() {
+    // the time of central tension is 2.5 % late at level 0 (1.3 % at level 2)
+    check(&heated_slab_case(0).unwrap(), &["initial_pressure"]);
+}
+
+#[test]
+fn spall_pair_coarse_threshold() {
+    check(&heated_slab_spall(0).unwrap(), &["centre_tension_below", "fractured_particles_below", "fracture_missing_above", "first_fracture_offset_cells_above"]);
+}
+
+#[test]
+fn heated_cylinder_coarse() {
+    check(&heated_cylinder(0).unwrap(), &["centre_stress", "peak_hoop_stress", "peak_hoop_radius"]);
+}
+
+/// A fractured particle carries no tension in the hydro's EOS pass, and its flag follows
+/// its (mass-averaged) pore volume: a particle merged from fractured and intact pieces
+/// with sub-critical porosity is intact again.
+#[test]
+fn fractured_particles_carry_no_tension_and_the_flag_follows_porosity() {
+    use fpic::grid::Grid;
+    use fpic::material::library;
+    use fpic::particles::init::{fill, CellInit};
+    use fpic::particles::DamageFields;
+    use fpic::solver::stage::{Stage, State};
+    use fpic::solver::stages::DamageStage;
+    let al = library::aluminium();
+    let g = Grid::new([0.0; 3], [1e-4; 3], [3, 1, 1]);
+    let eos = vec![fpic::material::eos::build(&al.eos, &al).unwrap()];
+    // stretched by 1 %: tension ~ 0.8 GPa
+    let mut p = fill(&g, &eos, |_| Some(CellInit { body: 0, material: 0, rho: 0.99 * al.density, e_internal: 0.0, u: [0.0; 3] })).unwrap();
+    let d = al.damage.clone().unwrap();
+    // 0: intact; 1: fractured (critical porosity); 2: flagged by a merge, porosity half-critical
+    p.damage = Some(DamageFields { vp: vec![d.vp0, 1.01 * d.vp_crit, 0.5 * d.vp_crit], sigma_max: vec![0.0; 3], fractured: vec![0, 1, 1] });
+    fpic::hydro::eos_pass(&mut p, &eos, &[al.density], &Default::default());
+    assert!(p.p[0] < -1e8, "intact particle in tension: {}", p.p[0]);
+    assert_eq!(p.p[1], 0.0);
+    assert_eq!(p.p[2], 0.0);
+    let mut st = State {
+        grid: g.clone(),
+        materials: vec![al.clone()],
+        particles: p,
+        time: 0.0,
+        step: 0,
+        pulse: 0,
+        deposited_energy: 0.0,
+        escaped_energy: 0.0,
+        deposited_per_cell: None,
+        boundary_energy_loss: 0.0,
+    };
+    DamageStage::new(&[al.clone()]).unwrap().run(&mut st, 1e-12).unwrap();
+    let f = &st.particles.damage.as_ref().unwrap().fractured;
+    assert_eq!(f, &vec![0, 1, 0]);
+}
