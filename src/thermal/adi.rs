@@ -40,10 +40,10 @@
 //! rayon; grids under 2¹⁵ cells run on one thread. No reduction depends on the thread count (per-plane sums
 //! combined in order).
 
-use super::tridiag::{thomas_rows, RowScratch};
+
 use super::{check_cells, ThermalProps, VACUUM};
 use crate::grid::{Boundary, Grid};
-use crate::material::Material;
+use crate::material::{Material, Prop};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -187,230 +187,522 @@ pub struct AdvanceInfo {
     pub last_dt: f64,
 }
 
-/// A raw pointer that may be shared between rayon tasks writing disjoint cells.
+/// A raw pointer shared between rayon tasks that write disjoint cells.
 #[derive(Clone, Copy)]
 struct SyncPtr(*mut f64);
 unsafe impl Send for SyncPtr {}
 unsafe impl Sync for SyncPtr {}
-impl SyncPtr {
-    #[inline]
-    fn at(self, i: usize) -> *mut f64 {
-        // SAFETY (callers): i is inside the allocation and owned by the calling task
-        unsafe { self.0.add(i) }
+
+/// Harmonic-mean face conductance per volume (W/m³/K) between cells of conductivity `ka`
+/// and `kb`: 2 ka kb / (ka + kb) / Δx² (`inv_dx2` = 1/Δx²), the exact series resistance of
+/// the two half cells; 0 when either is 0 (vacuum).
+#[inline(always)]
+fn harmonic_g(ka: f64, kb: f64, inv_dx2: f64) -> f64 {
+    let s = ka + kb;
+    // a plain select (not f64::max, whose NaN rule does not vectorise well)
+    let den = if s > f64::MIN_POSITIVE { s } else { f64::MIN_POSITIVE };
+    2.0 * ka * kb / den * inv_dx2
+}
+
+/// Work space of one task (kept per thread between steps: no allocation per step).
+#[derive(Default)]
+struct Scratch {
+    /// Thomas forward coefficients, n × m.
+    cp: Vec<f64>,
+    /// Boundary conductance of one position (m), and m zeros.
+    brow: Vec<f64>,
+    zero: Vec<f64>,
+    /// The solution at the previous position of the back substitution (m).
+    xprev: Vec<f64>,
+    /// One row (nx) of x-face conductances.
+    gxr: Vec<f64>,
+    /// Plane buffers (nx ny): x-face conductance, residual and heat capacity transposed
+    /// (x lines contiguous), y-face conductance, body-surface conductances along x
+    /// (transposed) and y; one row (nx) of z-face conductance to the plane below and of
+    /// the residual.
+    gx_t: Vec<f64>,
+    r_t: Vec<f64>,
+    cap_t: Vec<f64>,
+    gy: Vec<f64>,
+    bx_t: Vec<f64>,
+    by: Vec<f64>,
+    gzl: Vec<f64>,
+    acc: Vec<f64>,
+}
+
+fn grow(v: &mut Vec<f64>, n: usize) {
+    if v.len() < n {
+        v.resize(n, 0.0);
     }
 }
 
-/// Per-task work space.
-#[derive(Default)]
-struct Scratch {
-    rows: RowScratch,
-    ghi: Vec<f64>,
-    bc: Vec<f64>,
-    has_bc: Vec<bool>,
-    kt: Vec<f64>,
-    ct: Vec<f64>,
-    rt: Vec<f64>,
-    wt: Vec<f64>,
-    kn_buf: Vec<f64>,
-    kp_buf: Vec<f64>,
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
-/// Read-only coefficients of one sweep.
-#[derive(Clone, Copy)]
-struct SweepCoef<'a> {
+/// Run `f` with this thread's scratch (the closures never nest, so the borrow is unique).
+fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
+    SCRATCH.with(|s| f(&mut s.borrow_mut()))
+}
+
+/// Whether the AVX2 versions of the kernels may run. They are the same code compiled
+/// with 4-wide vectors and no fused multiply-add, so they give the same bits as the
+/// baseline build.
+fn use_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The lines of one sweep solved together by the Thomas algorithm, interleaved: line `l`
+/// at position `p` is at offset `p ps + l` of `g`, `cap` and `d` (and `p bs + l` of `bnd`),
+/// so the `m` lines of a position are contiguous and every loop runs over contiguous lanes.
+/// Row p:  −τ g_{p−1} x_{p−1} + (C_p + τ (g_{p−1} + g_p + B_p)) x_p − τ g_p x_{p+1} = r_p,
+/// τ = θΔt, g_p the conductance of the face to p + 1 (not read at the last position), B_p
+/// the boundary conductance: `bnd` (body surfaces, None: 0) plus `edge_lo` at p = 0 and
+/// `edge_hi` at p = n − 1; r_p = C_p d_p if `MUL`, else d_p. The solution overwrites `d`.
+/// Returns Σ B x (the boundary part of the energy balance).
+///
+/// Safety: every offset used must be valid for its pointer, and no other thread may touch
+/// the cells of `d` during the call.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn solve_lines<const MUL: bool>(
+    n: usize,
+    m: usize,
+    ps: usize,
+    tdt: f64,
+    g: *const f64,
+    cap: *const f64,
+    bnd: Option<(*const f64, usize)>,
+    edge_lo: &[f64],
+    edge_hi: &[f64],
+    d: *mut f64,
+    fin: Option<(*const f64, *const f64)>,
+    s: &mut Scratch,
+) -> (f64, f64) {
+    use std::slice::{from_raw_parts as sl, from_raw_parts_mut as slm};
+    if n == 0 || m == 0 {
+        return (0.0, 0.0);
+    }
+    grow(&mut s.cp, n * m);
+    grow(&mut s.brow, m);
+    grow(&mut s.xprev, m);
+    if s.zero.len() < m {
+        s.zero = vec![0.0; m];
+    }
+    let (cp, brow, zero) = (&mut s.cp[..n * m], &mut s.brow[..m], &s.zero[..m]);
+    let (edge_lo, edge_hi) = (&edge_lo[..m], &edge_hi[..m]);
+    for p in 0..n {
+        let glo = if p > 0 { sl(g.add((p - 1) * ps), m) } else { zero };
+        let ghi = if p + 1 < n { sl(g.add(p * ps), m) } else { zero };
+        let cc = sl(cap.add(p * ps), m);
+        let bb: &[f64] = if p == 0 || p + 1 == n || bnd.is_some() {
+            match bnd {
+                Some((b, bs)) => brow.copy_from_slice(sl(b.add(p * bs), m)),
+                None => brow.fill(0.0),
+            }
+            if p == 0 {
+                for l in 0..m {
+                    brow[l] += edge_lo[l];
+                }
+            }
+            if p + 1 == n {
+                for l in 0..m {
+                    brow[l] += edge_hi[l];
+                }
+            }
+            brow
+        } else {
+            zero
+        };
+        let (prev, cur) = cp.split_at_mut(p * m);
+        let cur = &mut cur[..m];
+        let (cprev, dprev) = if p > 0 { (&prev[(p - 1) * m..], sl(d.add((p - 1) * ps), m)) } else { (zero, zero) };
+        let dd = slm(d.add(p * ps), m);
+        forward_row::<MUL>(tdt, glo, ghi, cc, bb, cprev, dprev, cur, dd);
+    }
+    // back substitution, Σ B x, and for the last sweep x := Tⁿ + x with the change
+    let xprev = &mut s.xprev[..m];
+    let (mut e, mut change) = (0.0, 0.0f64);
+    for p in (0..n).rev() {
+        let x = slm(d.add(p * ps), m);
+        if p + 1 < n {
+            let c = &cp[p * m..(p + 1) * m];
+            for l in 0..m {
+                xprev[l] = x[l] - c[l] * xprev[l];
+            }
+        } else {
+            xprev.copy_from_slice(x);
+        }
+        if p == 0 || p + 1 == n || bnd.is_some() {
+            for l in 0..m {
+                let mut b = match bnd {
+                    Some((bp, bs)) => *bp.add(p * bs + l),
+                    None => 0.0,
+                };
+                if p == 0 {
+                    b += edge_lo[l];
+                }
+                if p + 1 == n {
+                    b += edge_hi[l];
+                }
+                e += b * xprev[l];
+            }
+        }
+        match fin {
+            Some((t0, g)) => {
+                let (t0, g) = (sl(t0.add(p * ps), m), sl(g.add(p * ps), m));
+                for l in 0..m {
+                    let v = t0[l] + xprev[l];
+                    x[l] = v;
+                    let a = (v - g[l]).abs();
+                    // NaN propagates (f64::max would drop it)
+                    change = if a > change || a.is_nan() { a } else { change };
+                }
+            }
+            None => x.copy_from_slice(xprev),
+        }
+    }
+    (e, change)
+}
+
+/// One position of the Thomas forward elimination over contiguous lanes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn forward_row<const MUL: bool>(tdt: f64, glo: &[f64], ghi: &[f64], cc: &[f64], bb: &[f64], cprev: &[f64], dprev: &[f64], cp: &mut [f64], d: &mut [f64]) {
+    let m = d.len();
+    let (glo, ghi, cc, bb, cprev, dprev, cp) = (&glo[..m], &ghi[..m], &cc[..m], &bb[..m], &cprev[..m], &dprev[..m], &mut cp[..m]);
+    for l in 0..m {
+        let a = -tdt * glo[l];
+        let c = -tdt * ghi[l];
+        let b = cc[l] + tdt * (glo[l] + ghi[l] + bb[l]);
+        let inv = 1.0 / (b - a * cprev[l]);
+        cp[l] = c * inv;
+        let r = if MUL { d[l] * cc[l] } else { d[l] };
+        d[l] = (r - a * dprev[l]) * inv;
+    }
+}
+
+/// Everything the per-plane and per-row kernels read, for one Picard pass.
+struct PassCtx<'a> {
+    n: [usize; 3],
+    dx: [f64; 3],
+    inv_dx2: [f64; 3],
+    dt: f64,
+    tdt: f64,
     k: &'a [f64],
     cap: &'a [f64],
     rs: &'a [f64],
-    dx: f64,
-    inv_dx2: f64,
-    tdt: f64,
-    mul_cap: bool,
+    t: &'a [f64],
+    mat: &'a [u16],
+    source: Option<&'a [f64]>,
+    face_g: &'a [Vec<f64>; 6],
+    amb: [f64; 6],
+    samb: f64,
+    /// Body surfaces present (vacuum next to matter, non-insulated surface condition).
     surface: bool,
+    has_vacuum: bool,
 }
 
-/// Solve the `m` interleaved lines starting at `base` (position stride `ps`, `n`
-/// positions) of one sweep, in place in `w` (same indexing as the coefficients).
-/// Returns Σ (boundary conductance × solution) over the lines (W/m³ × s / s … per volume,
-/// for the energy balance).
-///
-/// Safety: `w` must be valid for every index `base + p ps + l` and no other task may
-/// touch those cells during the call.
-#[allow(clippy::too_many_arguments)]
-unsafe fn sweep_lines(co: &SweepCoef, w: SyncPtr, base: usize, ps: usize, ls: usize, n: usize, m: usize, edge_lo: &[f64], edge_hi: &[f64], s: &mut Scratch) -> f64 {
-    let Scratch { rows, ghi, bc, has_bc, kt, ct, rt, wt, kn_buf, kp_buf } = s;
-    for v in [&mut *ghi, &mut *kt, &mut *ct, &mut *rt, &mut *wt, &mut *kn_buf, &mut *kp_buf] {
-        if v.len() < m {
-            v.resize(m, 0.0);
+/// Per-plane results of the plane pass: Σ G (T − T_amb) over boundary faces, Σ S, and
+/// Σ B Δ of the x and y sweeps (per volume).
+type PlaneSums = [f64; 4];
+
+/// Residual and the x and y sweeps of plane `kk`, in `w` (this plane, nx ny): on return
+/// `w` holds Δ₂ and `gz` (this plane) the conductances of the faces to plane kk + 1.
+#[inline(always)]
+fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &mut Scratch) -> PlaneSums {
+    let [nx, ny, nz] = cx.n;
+    let pl = nx * ny;
+    let o = kk * pl;
+    for v in [&mut s.gx_t, &mut s.r_t, &mut s.cap_t, &mut s.gy] {
+        grow(v, pl);
+    }
+    grow(&mut s.gzl, nx);
+    grow(&mut s.acc, nx);
+    grow(&mut s.gxr, nx);
+    if cx.surface {
+        grow(&mut s.bx_t, pl);
+        grow(&mut s.by, pl);
+    }
+    let (k, t, cap) = (cx.k, cx.t, cx.cap);
+    let [i0, i1, i2] = cx.inv_dx2;
+    let (mut lsum, mut ssum) = (0.0, 0.0);
+    for j in 0..ny {
+        let r = o + nx * j;
+        let kc = &k[r..r + nx];
+        let tc = &t[r..r + nx];
+        let acc = &mut s.acc[..nx];
+        // x faces (stored transposed) and fluxes
+        let gxr = &mut s.gxr[..nx];
+        for i in 0..nx - 1 {
+            let g = harmonic_g(kc[i], kc[i + 1], i0);
+            gxr[i] = g;
+            acc[i] = g * (tc[i + 1] - tc[i]);
         }
-    }
-    if has_bc.len() < n {
-        has_bc.resize(n, false);
-    }
-    ghi[..m].iter_mut().for_each(|g| *g = 0.0);
-    let has_bc = std::cell::Cell::from_mut(&mut has_bc[..n]).as_slice_of_cells();
-    if bc.len() < n * m {
-        bc.resize(n * m, 0.0);
-    }
-    let (k, cap, rs) = (co.k, co.cap, co.rs);
-    let (tdt, inv_dx2, dx) = (co.tdt, co.inv_dx2, co.dx);
-    let wp = w;
-    let unit = ls == 1;
-    // a row of `m` values starting at `o`: the array itself for unit line stride, else a
-    // gather into `buf` (x lines: stride nx between lines)
-    #[inline(always)]
-    fn row<'a>(src: &'a [f64], o: usize, m: usize, ls: usize, unit: bool, buf: &'a mut [f64]) -> &'a [f64] {
-        if unit {
-            &src[o..o + m]
-        } else {
-            for (l, b) in buf[..m].iter_mut().enumerate() {
-                *b = src[o + l * ls];
+        gxr[nx - 1] = 0.0;
+        acc[nx - 1] = 0.0;
+        for i in 1..nx {
+            acc[i] += gxr[i - 1] * (tc[i - 1] - tc[i]);
+        }
+        for i in 0..nx {
+            s.gx_t[i * ny + j] = gxr[i];
+        }
+        // y faces
+        if j > 0 {
+            let gyl = &s.gy[r - o - nx..r - o];
+            let td = &t[r - nx..r];
+            for i in 0..nx {
+                acc[i] += gyl[i] * (td[i] - tc[i]);
             }
-            &buf[..m]
+        }
+        {
+            let gyh = &mut s.gy[r - o..r - o + nx];
+            if j + 1 < ny {
+                let ku = &k[r + nx..r + 2 * nx];
+                let tu = &t[r + nx..r + 2 * nx];
+                for i in 0..nx {
+                    let g = harmonic_g(kc[i], ku[i], i1);
+                    gyh[i] = g;
+                    acc[i] += g * (tu[i] - tc[i]);
+                }
+            } else {
+                gyh.fill(0.0);
+            }
+        }
+        // z faces
+        if kk > 0 {
+            let kb = &k[r - pl..r - pl + nx];
+            let tb = &t[r - pl..r - pl + nx];
+            let gzl = &mut s.gzl[..nx];
+            for i in 0..nx {
+                gzl[i] = harmonic_g(kb[i], kc[i], i2);
+                acc[i] += gzl[i] * (tb[i] - tc[i]);
+            }
+        }
+        {
+            let gzh = &mut gz[r - o..r - o + nx];
+            if kk + 1 < nz {
+                let ka = &k[r + pl..r + pl + nx];
+                let ta = &t[r + pl..r + pl + nx];
+                for i in 0..nx {
+                    let g = harmonic_g(kc[i], ka[i], i2);
+                    gzh[i] = g;
+                    acc[i] += g * (ta[i] - tc[i]);
+                }
+            } else {
+                gzh.fill(0.0);
+            }
+        }
+        // domain faces
+        let fg = cx.face_g;
+        let mut dom = |acc: &mut [f64], i: usize, gb: f64, amb: f64| {
+            acc[i] += gb * (amb - tc[i]);
+            lsum += gb * (tc[i] - amb);
+        };
+        dom(acc, 0, fg[0][j + ny * kk], cx.amb[0]);
+        dom(acc, nx - 1, fg[1][j + ny * kk], cx.amb[1]);
+        if j == 0 {
+            for i in 0..nx {
+                dom(acc, i, fg[2][i + nx * kk], cx.amb[2]);
+            }
+        }
+        if j + 1 == ny {
+            for i in 0..nx {
+                dom(acc, i, fg[3][i + nx * kk], cx.amb[3]);
+            }
+        }
+        if kk == 0 {
+            for i in 0..nx {
+                dom(acc, i, fg[4][i + nx * j], cx.amb[4]);
+            }
+        }
+        if kk + 1 == nz {
+            for i in 0..nx {
+                dom(acc, i, fg[5][i + nx * j], cx.amb[5]);
+            }
+        }
+        // body surfaces: faces of matter cells towards vacuum cells inside the domain
+        if cx.surface {
+            let rs = &cx.rs[r..r + nx];
+            for i in 0..nx {
+                let (mut bx, mut by) = (0.0, 0.0);
+                let mut bz = 0.0;
+                if kc[i] != 0.0 {
+                    let c = r + i;
+                    let sg = |a: usize| surface_g(kc[i], rs[i], cx.dx[a]);
+                    if i > 0 && k[c - 1] == 0.0 {
+                        bx += sg(0);
+                    }
+                    if i + 1 < nx && k[c + 1] == 0.0 {
+                        bx += sg(0);
+                    }
+                    if j > 0 && k[c - nx] == 0.0 {
+                        by += sg(1);
+                    }
+                    if j + 1 < ny && k[c + nx] == 0.0 {
+                        by += sg(1);
+                    }
+                    if kk > 0 && k[c - pl] == 0.0 {
+                        bz += sg(2);
+                    }
+                    if kk + 1 < nz && k[c + pl] == 0.0 {
+                        bz += sg(2);
+                    }
+                    let b = bx + by + bz;
+                    acc[i] += b * (cx.samb - tc[i]);
+                    lsum += b * (tc[i] - cx.samb);
+                }
+                s.bx_t[i * ny + j] = bx;
+                s.by[j * nx + i] = by;
+            }
+        }
+        // right-hand side Δt (A Tⁿ + S + b), transposed for the x sweep
+        for i in 0..nx {
+            let c = r + i;
+            let vac = cx.has_vacuum && cx.mat[c] == VACUUM;
+            let src = match cx.source {
+                Some(sv) if !vac => sv[c],
+                _ => 0.0,
+            };
+            ssum += src;
+            s.r_t[i * ny + j] = if vac { 0.0 } else { cx.dt * (acc[i] + src) };
+            s.cap_t[i * ny + j] = cap[c];
         }
     }
-    let mut esum = 0.0;
-    {
-        let ghi = &mut ghi[..m];
-        let bcp = SyncPtr(bc.as_mut_ptr());
-        thomas_rows(
-            n,
-            m,
-            rows,
-            |p, a, b, c, d| {
-                let o = base + p * ps;
-                let kc = row(k, o, m, ls, unit, kt);
-                let cc = row(cap, o, m, ls, unit, ct);
-                let wr: &[f64] = if unit {
-                    std::slice::from_raw_parts(wp.at(o), m)
-                } else {
-                    for l in 0..m {
-                        wt[l] = *wp.at(o + l * ls);
-                    }
-                    &wt[..m]
-                };
-                if p > 0 && p + 1 < n && !co.surface {
-                    // fast path: interior position, no body surfaces
-                    let kn = row(k, o + ps, m, ls, unit, kn_buf);
-                    has_bc[p].set(false);
-                    if co.mul_cap {
-                        for l in 0..m {
-                            let glo = ghi[l];
-                            let g = 2.0 * kc[l] * kn[l] / (kc[l] + kn[l]).max(f64::MIN_POSITIVE) * inv_dx2;
-                            a[l] = -tdt * glo;
-                            c[l] = -tdt * g;
-                            b[l] = cc[l] + tdt * (glo + g);
-                            ghi[l] = g;
-                            d[l] = wr[l] * cc[l];
-                        }
-                    } else {
-                        for l in 0..m {
-                            let glo = ghi[l];
-                            let g = 2.0 * kc[l] * kn[l] / (kc[l] + kn[l]).max(f64::MIN_POSITIVE) * inv_dx2;
-                            a[l] = -tdt * glo;
-                            c[l] = -tdt * g;
-                            b[l] = cc[l] + tdt * (glo + g);
-                            ghi[l] = g;
-                            d[l] = wr[l];
-                        }
-                    }
-                    return;
-                }
-                has_bc[p].set(true);
-                let brow = std::slice::from_raw_parts_mut(bcp.at(p * m), m);
-                // faces to the next position
-                if p + 1 < n {
-                    let kn = row(k, o + ps, m, ls, unit, kn_buf);
-                    for l in 0..m {
-                        let glo = ghi[l];
-                        let g = 2.0 * kc[l] * kn[l] / (kc[l] + kn[l]).max(f64::MIN_POSITIVE) * inv_dx2;
-                        a[l] = -tdt * glo;
-                        c[l] = -tdt * g;
-                        b[l] = glo + g;
-                        ghi[l] = g;
-                        brow[l] = 0.0;
-                    }
-                } else {
-                    for l in 0..m {
-                        let glo = ghi[l];
-                        a[l] = -tdt * glo;
-                        c[l] = 0.0;
-                        b[l] = glo;
-                        brow[l] = 0.0;
-                    }
-                }
-                // body surfaces facing vacuum (interior faces only)
-                if co.surface {
-                    let rr = row(rs, o, m, ls, unit, rt);
-                    if p > 0 {
-                        let kp = row(k, o - ps, m, ls, unit, kp_buf);
-                        for l in 0..m {
-                            let vac = if kp[l] == 0.0 { 1.0 } else { 0.0 };
-                            brow[l] += vac * surface_g(kc[l], rr[l], dx);
-                        }
-                    }
-                    if p + 1 < n {
-                        let kn = row(k, o + ps, m, ls, unit, kn_buf);
-                        for l in 0..m {
-                            let vac = if kn[l] == 0.0 { 1.0 } else { 0.0 };
-                            brow[l] += vac * surface_g(kc[l], rr[l], dx);
-                        }
-                    }
-                }
-                if p == 0 {
-                    for l in 0..m {
-                        brow[l] += edge_lo[l];
-                    }
-                }
-                if p + 1 == n {
-                    for l in 0..m {
-                        brow[l] += edge_hi[l];
-                    }
-                }
-                for l in 0..m {
-                    b[l] = cc[l] + tdt * (b[l] + brow[l]);
-                    d[l] = if co.mul_cap { wr[l] * cc[l] } else { wr[l] };
-                }
-            },
-            |p, x| {
-                let o = base + p * ps;
-                if unit {
-                    std::slice::from_raw_parts_mut(wp.at(o), m).copy_from_slice(x);
-                } else {
-                    for l in 0..m {
-                        *wp.at(o + l * ls) = x[l];
-                    }
-                }
-                if has_bc[p].get() {
-                    let brow = std::slice::from_raw_parts(bcp.at(p * m), m);
-                    for l in 0..m {
-                        esum += brow[l] * x[l];
-                    }
-                }
-            },
-        );
+    let fg = cx.face_g;
+    let tdt = cx.tdt;
+    let ex;
+    let ey;
+    // SAFETY: all offsets are inside the plane buffers (n positions × m lanes each), and
+    // `w` is this task's own plane.
+    unsafe {
+        let bx = if cx.surface { Some((s.bx_t.as_ptr(), ny)) } else { None };
+        let (gx_t, cap_t, r_t) = (s.gx_t.as_ptr(), s.cap_t.as_ptr(), s.r_t.as_mut_ptr());
+        ex = solve_lines::<false>(nx, ny, ny, tdt, gx_t, cap_t, bx, &fg[0][ny * kk..], &fg[1][ny * kk..], r_t, None, s).0;
+        for j in 0..ny {
+            for i in 0..nx {
+                w[j * nx + i] = s.r_t[i * ny + j];
+            }
+        }
+        let by = if cx.surface { Some((s.by.as_ptr(), nx)) } else { None };
+        let gy = s.gy.as_ptr();
+        ey = solve_lines::<true>(ny, nx, nx, tdt, gy, cap[o..].as_ptr(), by, &fg[2][nx * kk..], &fg[3][nx * kk..], w.as_mut_ptr(), None, s).0;
     }
-    esum
+    [lsum, ssum, ex, ey]
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn plane_pass_avx2(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &mut Scratch) -> PlaneSums {
+    plane_pass_impl(cx, kk, w, gz, s)
+}
+
+fn plane_pass(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], avx2: bool) -> PlaneSums {
+    with_scratch(|s| {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: the CPU has AVX2 (checked by the caller)
+            return unsafe { plane_pass_avx2(cx, kk, w, gz, s) };
+        }
+        let _ = avx2;
+        plane_pass_impl(cx, kk, w, gz, s)
+    })
+}
+
+/// The z sweep of row `j` (lines i, positions k) in place in `w` (holding Δ₂), then
+/// w = Tⁿ + Δ₃, the new iterate. Returns (Σ B Δ₃, max |new − `guess`|).
+///
+/// Safety: `w` must point to the whole field and no other task may touch row `j`.
+#[inline(always)]
+unsafe fn z_row_impl(cx: &PassCtx, gz: &[f64], guess: &[f64], w: SyncPtr, j: usize, s: &mut Scratch) -> (f64, f64) {
+    let [nx, ny, nz] = cx.n;
+    let pl = nx * ny;
+    let o = nx * j;
+    let bnd = if cx.surface {
+        grow(&mut s.gx_t, nz * nx);
+        let k = cx.k;
+        for kk in 0..nz {
+            for i in 0..nx {
+                let c = o + kk * pl + i;
+                let mut b = 0.0;
+                if k[c] != 0.0 {
+                    if kk > 0 && k[c - pl] == 0.0 {
+                        b += surface_g(k[c], cx.rs[c], cx.dx[2]);
+                    }
+                    if kk + 1 < nz && k[c + pl] == 0.0 {
+                        b += surface_g(k[c], cx.rs[c], cx.dx[2]);
+                    }
+                }
+                s.gx_t[kk * nx + i] = b;
+            }
+        }
+        Some((s.gx_t.as_ptr(), nx))
+    } else {
+        None
+    };
+    let fg = cx.face_g;
+    let fin = Some((cx.t[o..].as_ptr(), guess[o..].as_ptr()));
+    let (e, change) = solve_lines::<true>(nz, nx, pl, cx.tdt, gz[o..].as_ptr(), cx.cap[o..].as_ptr(), bnd, &fg[4][o..], &fg[5][o..], w.0.add(o), fin, s);
+    (e, change)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn z_row_avx2(cx: &PassCtx, gz: &[f64], guess: &[f64], w: SyncPtr, j: usize, s: &mut Scratch) -> (f64, f64) {
+    z_row_impl(cx, gz, guess, w, j, s)
+}
+
+/// Safety: as [`z_row_impl`].
+unsafe fn z_row(cx: &PassCtx, gz: &[f64], guess: &[f64], w: SyncPtr, j: usize, avx2: bool) -> (f64, f64) {
+    with_scratch(|s| {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            return z_row_avx2(cx, gz, guess, w, j, s);
+        }
+        let _ = avx2;
+        z_row_impl(cx, gz, guess, w, j, s)
+    })
 }
 
 /// The conduction solver: owns its work arrays; call [`Conduction::step`] repeatedly.
 pub struct Conduction {
     grid: Grid,
     params: ThermalParams,
+    /// Per cell: k at the iterate, heat capacity per volume (chord), surface resistance.
     k: Vec<f64>,
     cap: Vec<f64>,
     rs: Vec<f64>,
+    /// Conductance of the face to the next z plane (per pass).
+    gz: Vec<f64>,
+    /// Sweep work array; after a step, the field the step returned.
     w: Vec<f64>,
+    /// Tⁿ of the current step (after a step: of the last step, for the extrapolation).
     t_old: Vec<f64>,
     guess: Vec<f64>,
+    /// ∫Cp dT at Tⁿ per cell (after a step: at the returned field).
+    h_old: Vec<f64>,
+    /// Material per cell of the last step (the carried h_old and history need it unchanged).
+    last_mat: Vec<u16>,
+    /// Whether the last step succeeded and its (w, t_old, h_old, last_mat) may be reused.
+    history: bool,
+    prev_dt: f64,
     /// Face conductance per volume on the six domain faces (−x: [j + ny k], −y: [i + nx k],
     /// −z: [i + nx j]).
     face_g: [Vec<f64>; 6],
-    /// Last increment and dt, and the field the last step returned (for extrapolation).
-    prev_inc: Vec<f64>,
-    prev_dt: f64,
-    last_out: Vec<f64>,
-    /// ∫Cp dT at t_old per cell (cached once per step for the chord capacity).
-    h_old: Vec<f64>,
+    /// Per-plane and per-row partial sums (combined in order: thread-count independent).
+    plane_sums: Vec<PlaneSums>,
+    row_sums: Vec<(f64, f64)>,
+    /// The materials' properties the prepared tables were built from.
+    props_src: Vec<[Prop; 3]>,
+    props: Vec<ThermalProps>,
+    avx2: bool,
     /// One-thread pool for small grids (thread wake-ups would cost more than the work).
     small_pool: Option<rayon::ThreadPool>,
 }
@@ -447,14 +739,20 @@ impl Conduction {
             k: vec![0.0; nc],
             cap: vec![1.0; nc],
             rs: vec![0.0; nc],
+            gz: vec![0.0; nc],
             w: vec![0.0; nc],
             t_old: vec![0.0; nc],
             guess: vec![0.0; nc],
-            face_g: sizes.map(|s| vec![0.0; s]),
-            prev_inc: Vec::new(),
-            prev_dt: 0.0,
-            last_out: Vec::new(),
             h_old: vec![0.0; nc],
+            last_mat: vec![VACUUM; nc],
+            history: false,
+            prev_dt: 0.0,
+            face_g: sizes.map(|s| vec![0.0; s]),
+            plane_sums: vec![[0.0; 4]; nz],
+            row_sums: vec![(0.0, 0.0); ny],
+            props_src: Vec::new(),
+            props: Vec::new(),
+            avx2: use_avx2(),
             small_pool: if nc < SMALL_GRID { rayon::ThreadPoolBuilder::new().num_threads(1).build().ok() } else { None },
         })
     }
@@ -490,6 +788,18 @@ impl Conduction {
         }
     }
 
+    /// Rebuild the prepared property tables if the materials changed.
+    fn prepare_props(&mut self, materials: &[Material]) -> Result<(), String> {
+        let same = self.props_src.len() == materials.len()
+            && self.props_src.iter().zip(materials).all(|(s, m)| s[0] == m.conductivity && s[1] == m.heat_capacity && s[2] == m.emissivity);
+        if !same {
+            self.props = ThermalProps::all(materials)?;
+            self.props_src = materials.iter().map(|m| [m.conductivity.clone(), m.heat_capacity.clone(), m.emissivity.clone()]).collect();
+            self.history = false;
+        }
+        Ok(())
+    }
+
     fn step_inner(
         &mut self,
         t: &mut [f64],
@@ -511,104 +821,91 @@ impl Conduction {
                 return Err("thermal source: wrong length or non-finite values".into());
             }
         }
-        let props = ThermalProps::all(materials)?;
-        let p = &self.params;
-        let radiative = p.surface.is_radiative() || p.domain.iter().any(|b| b.is_radiative());
-        // one parallel scan: invalid cells, non-linear materials, vacuum
+        self.prepare_props(materials)?;
+        let radiative = self.params.surface.is_radiative() || self.params.domain.iter().any(|b| b.is_radiative());
         let nmat = materials.len();
-        let lin: Vec<bool> = props.iter().map(|q| q.k.is_const() && q.cp.is_const()).collect();
+        let lin: Vec<bool> = self.props.iter().map(|q| q.k.is_const() && q.cp.is_const()).collect();
         let pl = self.grid.n[0] * self.grid.n[1];
-        let (bad, nonlin, has_vacuum) = t
+        // One pass: check the cells, find non-linear materials and vacuum, check that t is
+        // what the last step returned (then its increment is extrapolated for the first
+        // iterate and the carried ∫Cp dT is valid), Tⁿ := t.
+        let hist = self.history;
+        let f = if hist { dt / self.prev_dt } else { 0.0 };
+        self.history = false;
+        let (bad, nonlin, has_vacuum, same) = t
             .par_chunks(pl)
             .zip(rho.par_chunks(pl))
-            .zip(mat.par_chunks(pl))
-            .map(|((t, r), m)| {
-                let (mut bad, mut nl, mut vac) = (false, false, false);
+            .zip(mat.par_chunks(pl).zip(self.last_mat.par_chunks(pl)))
+            .zip(self.t_old.par_chunks_mut(pl).zip(self.guess.par_chunks_mut(pl)))
+            .zip(self.w.par_chunks(pl))
+            .map(|((((t, r), (m, lm)), (t0, g)), w)| {
+                let (mut bad, mut nl, mut vac, mut same) = (false, false, false, hist);
                 for c in 0..t.len() {
                     let mm = m[c];
                     if mm == VACUUM {
                         vac = true;
-                        continue;
+                    } else {
+                        let ok = (mm as usize) < nmat && r[c] > 0.0 && r[c].is_finite() && t[c] > 0.0 && t[c].is_finite();
+                        bad |= !ok;
+                        nl |= ok && !lin[mm as usize];
                     }
-                    let ok = (mm as usize) < nmat && r[c] > 0.0 && r[c].is_finite() && t[c] > 0.0 && t[c].is_finite();
-                    bad |= !ok;
-                    nl |= ok && !lin[mm as usize];
+                    same &= t[c] == w[c] && mm == lm[c];
+                    if hist {
+                        g[c] = (t[c] + f * (t[c] - t0[c])).max(0.5 * t[c]);
+                    }
+                    t0[c] = t[c];
                 }
-                (bad, nl, vac)
+                (bad, nl, vac, same)
             })
-            .reduce(|| (false, false, false), |a, b| (a.0 | b.0, a.1 | b.1, a.2 | b.2));
+            .reduce(|| (false, false, false, true), |a, b| (a.0 | b.0, a.1 | b.1, a.2 | b.2, a.3 & b.3));
         if bad {
             // the serial check names the first bad cell
             check_cells(nc, t, rho, mat, nmat)?;
         }
+        if !(hist && same) {
+            let props = &self.props;
+            self.guess
+                .par_chunks_mut(pl)
+                .zip(self.h_old.par_chunks_mut(pl))
+                .zip(t.par_chunks(pl).zip(mat.par_chunks(pl)))
+                .zip(self.last_mat.par_chunks_mut(pl))
+                .for_each(|(((g, h), (t, m)), lm)| {
+                    for c in 0..g.len() {
+                        g[c] = t[c];
+                        h[c] = if m[c] == VACUUM { 0.0 } else { props[m[c] as usize].cp.integral(t[c]) };
+                        lm[c] = m[c];
+                    }
+                });
+        }
         let linear = !radiative && !nonlin;
-        let surface = has_vacuum && p.surface != BoundaryCondition::Insulated;
-
-        self.t_old.copy_from_slice(t);
-        if !linear {
-            let pl = self.grid.n[0] * self.grid.n[1];
-            self.h_old.par_chunks_mut(pl).zip(t.par_chunks(pl)).zip(mat.par_chunks(pl)).for_each(|((h, t), m)| {
-                for c in 0..h.len() {
-                    h[c] = if m[c] == VACUUM { 0.0 } else { props[m[c] as usize].cp.integral(t[c]) };
-                }
-            });
-        }
-        // first iterate: extrapolate the last increment if t is what the last step returned
-        let extrap = self.last_out.len() == nc
-            && self.prev_inc.len() == nc
-            && self.last_out.par_chunks(pl).zip(t.par_chunks(pl)).all(|(a, b)| a == b);
-        if extrap {
-            let f = dt / self.prev_dt;
-            self.guess.par_iter_mut().zip(t.par_iter()).zip(self.prev_inc.par_iter()).for_each(|((g, &t0), &d)| *g = (t0 + f * d).max(0.5 * t0));
-        } else {
-            self.guess.copy_from_slice(t);
-        }
-        let maxit = if linear { 1 } else { p.max_iterations };
+        let surface = has_vacuum && self.params.surface != BoundaryCondition::Insulated;
+        let maxit = if linear { 1 } else { self.params.max_iterations };
         let mut info = StepInfo::default();
         let mut loss = 0.0;
         let mut omega = 1.0f64;
         let mut prev_change = f64::INFINITY;
+        let mut relax = None;
+        let vol = self.grid.cell_volume();
         for it in 1..=maxit {
-            self.coefficients(&props, rho, mat, surface);
-            let (loss_rate, src) = self.residual(source, mat, dt);
-            let e_sw = self.sweeps(dt, surface);
-            let theta = self.params.theta;
-            loss = self.grid.cell_volume() * dt * (loss_rate + theta * e_sw);
-            info.source_energy = self.grid.cell_volume() * dt * src;
-            // change of the iterate (the accuracy check)
-            let plane = self.grid.n[0] * self.grid.n[1];
-            let change = self
-                .guess
-                .par_chunks(plane)
-                .zip(self.t_old.par_chunks(plane))
-                .zip(self.w.par_chunks(plane))
-                .map(|((g, t0), w)| g.iter().zip(t0).zip(w).fold(0.0f64, |mx, ((g, t0), w)| mx.max((t0 + w - g).abs())))
-                .reduce(|| 0.0, f64::max);
+            self.coefficients(rho, mat, surface, relax);
+            let (loss_rate, src, e_sw, change) = self.pass(source, mat, dt, surface, has_vacuum);
+            loss = vol * dt * (loss_rate + self.params.theta * e_sw);
+            info.source_energy = vol * dt * src;
             info.iterations = it;
             info.picard_change = change;
             if !change.is_finite() {
                 return Err(format!("thermal step produced a non-finite temperature (dt = {dt:e} s)"));
             }
-            let done = linear || change < self.params.picard_tol || maxit == 1;
             // accepted: the last pass itself (its coefficients close the energy balance);
             // otherwise the next iterate, under-relaxed when the change stopped shrinking
-            if !done && change > 0.7 * prev_change {
+            if linear || change < self.params.picard_tol || maxit == 1 {
+                break;
+            }
+            if change > 0.7 * prev_change {
                 omega = (0.5 * omega).max(0.125);
             }
             prev_change = change;
-            let om = if done { 1.0 } else { omega };
-            self.guess
-                .par_chunks_mut(plane)
-                .zip(self.t_old.par_chunks(plane))
-                .zip(self.w.par_chunks(plane))
-                .for_each(|((g, t0), w)| {
-                    for c in 0..g.len() {
-                        g[c] += om * (t0[c] + w[c] - g[c]);
-                    }
-                });
-            if done {
-                break;
-            }
+            relax = Some(omega);
             if it == maxit {
                 return Err(format!(
                     "thermal Picard iteration did not converge in {maxit} passes (last change {change:.3e} K > {:.1e} K) at dt = {dt:e} s: retry with a smaller step",
@@ -616,26 +913,42 @@ impl Conduction {
                 ));
             }
         }
-        // accept
-        let vol = self.grid.cell_volume();
-        let pl = self.grid.n[0] * self.grid.n[1];
-        let parts: Vec<(f64, f64, f64)> = self
-            .guess
-            .par_chunks(pl)
-            .zip(self.t_old.par_chunks(pl))
+        // accept: t := w (the new iterate), ∫Cp dT carried for the next step
+        let props = &self.props;
+        let parts: Vec<(f64, f64, f64)> = t
+            .par_chunks_mut(pl)
+            .zip(self.w.par_chunks(pl))
             .zip(mat.par_chunks(pl).zip(rho.par_chunks(pl)))
-            .zip(self.h_old.par_chunks(pl))
-            .map(|(((g, t0), (m, r)), h0)| {
+            .zip(self.h_old.par_chunks_mut(pl))
+            .map(|(((t, w), (m, r)), h)| {
                 let (mut lo, mut hi, mut dh) = (f64::INFINITY, 0.0f64, 0.0);
-                for c in 0..g.len() {
+                let cu = match m.first() {
+                    Some(&m0) if m0 != VACUUM && m.iter().all(|&q| q == m0) => props[m0 as usize].cp.uniform(),
+                    _ => None,
+                };
+                if let Some(cu) = cu {
+                    for c in 0..t.len() {
+                        let x = w[c];
+                        lo = lo.min(x);
+                        hi = hi.max(x);
+                        let hn = cu.integral(x);
+                        dh += r[c] * (hn - h[c]);
+                        h[c] = hn;
+                        t[c] = x;
+                    }
+                    return (lo, hi, dh);
+                }
+                for c in 0..t.len() {
                     if m[c] == VACUUM {
                         continue;
                     }
-                    lo = lo.min(g[c]);
-                    hi = hi.max(g[c]);
-                    let cp = &props[m[c] as usize].cp;
-                    let h_old = if linear { cp.integral(t0[c]) } else { h0[c] };
-                    dh += r[c] * (cp.integral(g[c]) - h_old);
+                    let x = w[c];
+                    lo = lo.min(x);
+                    hi = hi.max(x);
+                    let hn = props[m[c] as usize].cp.integral(x);
+                    dh += r[c] * (hn - h[c]);
+                    h[c] = hn;
+                    t[c] = x;
                 }
                 (lo, hi, dh)
             })
@@ -644,34 +957,171 @@ impl Conduction {
         let tmax = parts.iter().fold(0.0f64, |a, p| a.max(p.1));
         let dh: f64 = parts.iter().map(|p| p.2).sum();
         if !(tmin > 0.0) {
+            t.copy_from_slice(&self.t_old);
             return Err(format!("thermal step gave a non-positive temperature {tmin} K (dt = {dt:e} s)"));
         }
-        if self.prev_inc.len() != nc {
-            self.prev_inc = vec![0.0; nc];
-        }
-        if self.last_out.len() != nc {
-            self.last_out = vec![0.0; nc];
-        }
-        t.par_chunks_mut(pl)
-            .zip(self.guess.par_chunks(pl))
-            .zip(self.t_old.par_chunks(pl))
-            .zip(self.prev_inc.par_chunks_mut(pl).zip(self.last_out.par_chunks_mut(pl)))
-            .zip(mat.par_chunks(pl))
-            .for_each(|((((t, g), t0), (pi, lo)), m)| {
-                for c in 0..t.len() {
-                    if m[c] != VACUUM {
-                        t[c] = g[c];
-                    }
-                    pi[c] = t[c] - t0[c];
-                    lo[c] = t[c];
-                }
-            });
+        self.history = true;
         self.prev_dt = dt;
         info.heat_change = dh * vol;
         info.boundary_loss = loss;
         info.balance_residual = info.heat_change - (info.source_energy - info.boundary_loss);
         info.max_temperature = tmax;
         Ok(info)
+    }
+
+    /// Forget the extrapolation history (e.g. after the field was changed outside).
+    pub fn reset_history(&mut self) {
+        self.history = false;
+    }
+
+    /// k, C (chord), surface resistance per cell, and the domain-face conductances, from
+    /// the iterate (t_old, guess). With `relax` = Some(ω) the iterate first moves towards
+    /// the last pass's result: guess += ω (w − guess).
+    fn coefficients(&mut self, rho: &[f64], mat: &[u16], surface: bool, relax: Option<f64>) {
+        let theta = self.params.theta;
+        let sbc = self.params.surface;
+        let plane = self.grid.n[0] * self.grid.n[1];
+        let props = &self.props;
+        let (t0, h_old, w) = (&self.t_old, &self.h_old, &self.w);
+        self.k
+            .par_chunks_mut(plane)
+            .zip(self.cap.par_chunks_mut(plane))
+            .zip(self.rs.par_chunks_mut(plane))
+            .zip(self.guess.par_chunks_mut(plane))
+            .enumerate()
+            .for_each(|(kk, (((k, cap), rs), t1))| {
+                let o = kk * plane;
+                if let Some(om) = relax {
+                    let w = &w[o..o + t1.len()];
+                    for c in 0..t1.len() {
+                        t1[c] += om * (w[c] - t1[c]);
+                    }
+                }
+                // one material with uniform k and Cp tables over the plane: branch-free lookups
+                let n = k.len();
+                let mc = &mat[o..o + n];
+                let fast = match mc.first() {
+                    Some(&m0) if m0 != VACUUM && mc.iter().all(|&m| m == m0) => {
+                        let pr = &props[m0 as usize];
+                        pr.k.uniform().zip(pr.cp.uniform()).map(|(ku, cu)| (pr, ku, cu))
+                    }
+                    _ => None,
+                };
+                if let Some((pr, ku, cu)) = fast {
+                    let (t0, h, r) = (&t0[o..o + n], &h_old[o..o + n], &rho[o..o + n]);
+                    for c in 0..n {
+                        let tm = t0[c] + theta * (t1[c] - t0[c]);
+                        k[c] = ku.at(tm);
+                        let d = t1[c] - t0[c];
+                        cap[c] = r[c] * if d.abs() > 1e-9 * (1.0 + t0[c].abs()) { (cu.integral(t1[c]) - h[c]) / d } else { cu.at(t0[c] + 0.5 * d) };
+                        if surface {
+                            rs[c] = sbc.resistance(tm, pr.eps.at(tm));
+                        }
+                    }
+                    return;
+                }
+                for c in 0..k.len() {
+                    let g = o + c;
+                    let m = mat[g];
+                    if m == VACUUM {
+                        k[c] = 0.0;
+                        cap[c] = 1.0;
+                        rs[c] = 0.0;
+                        continue;
+                    }
+                    let pr = &props[m as usize];
+                    let tm = t0[g] + theta * (t1[c] - t0[g]);
+                    k[c] = pr.k.at(tm);
+                    let d = t1[c] - t0[g];
+                    cap[c] = rho[g]
+                        * match &pr.cp {
+                            super::PropEval::Const(v) => *v,
+                            cp if d.abs() > 1e-9 * (1.0 + t0[g].abs()) => (cp.integral(t1[c]) - h_old[g]) / d,
+                            cp => cp.at(t0[g] + 0.5 * d),
+                        };
+                    if surface {
+                        rs[c] = sbc.resistance(tm, pr.eps.at(tm));
+                    }
+                }
+            });
+        // domain faces
+        let [nx, ny, _] = self.grid.n;
+        let dx = self.grid.dx;
+        let (k, t1, domain) = (&self.k, &self.guess, &self.params.domain);
+        self.face_g.par_iter_mut().enumerate().for_each(|(f, fg)| {
+            let bc = domain[f];
+            let axis = f / 2;
+            let hi = f % 2 == 1;
+            if bc == BoundaryCondition::Insulated {
+                fg.iter_mut().for_each(|v| *v = 0.0);
+                return;
+            }
+            let n1 = if axis == 0 { ny } else { nx };
+            for (b, v) in fg.iter_mut().enumerate() {
+                let (b1, b2) = (b % n1, b / n1);
+                let nn = self.grid.n;
+                let (i, j, kk) = match axis {
+                    0 => (if hi { nn[0] - 1 } else { 0 }, b1, b2),
+                    1 => (b1, if hi { nn[1] - 1 } else { 0 }, b2),
+                    _ => (b1, b2, if hi { nn[2] - 1 } else { 0 }),
+                };
+                let g = i + nx * (j + ny * kk);
+                let m = mat[g];
+                *v = if m == VACUUM {
+                    0.0
+                } else {
+                    let pr = &props[m as usize];
+                    let tm = t0[g] + theta * (t1[g] - t0[g]);
+                    surface_g(k[g], bc.resistance(tm, pr.eps.at(tm)), dx[axis])
+                };
+            }
+        });
+    }
+
+    /// One Picard pass: the residual Δt (A Tⁿ + S + b) and the three implicit sweeps; w :=
+    /// the new iterate Tⁿ + Δ₃. Returns (Σ G (Tⁿ − T_amb) over boundary faces, Σ S,
+    /// Σ_a Σ boundary-G × Δ_a, max |new − guess|), per volume.
+    fn pass(&mut self, source: Option<&[f64]>, mat: &[u16], dt: f64, surface: bool, has_vacuum: bool) -> (f64, f64, f64, f64) {
+        let [nx, ny, _] = self.grid.n;
+        let pl = nx * ny;
+        let dx = self.grid.dx;
+        let cx = PassCtx {
+            n: self.grid.n,
+            dx,
+            inv_dx2: dx.map(|d| 1.0 / (d * d)),
+            dt,
+            tdt: self.params.theta * dt,
+            k: &self.k,
+            cap: &self.cap,
+            rs: &self.rs,
+            t: &self.t_old,
+            mat,
+            source,
+            face_g: &self.face_g,
+            amb: std::array::from_fn(|f| self.params.domain[f].ambient()),
+            samb: self.params.surface.ambient(),
+            surface,
+            has_vacuum,
+        };
+        let avx2 = self.avx2;
+        self.w
+            .par_chunks_mut(pl)
+            .zip(self.gz.par_chunks_mut(pl))
+            .zip(self.plane_sums.par_iter_mut())
+            .enumerate()
+            .for_each(|(kk, ((w, gz), ps))| *ps = plane_pass(&cx, kk, w, gz, avx2));
+        let wp = SyncPtr(self.w.as_mut_ptr());
+        let (gz, guess) = (&self.gz[..], &self.guess[..]);
+        self.row_sums.par_iter_mut().enumerate().for_each(|(j, rsum)| {
+            // SAFETY: row j (cells j nx + i + k nx ny) belongs to this task alone
+            *rsum = unsafe { z_row(&cx, gz, guess, wp, j, avx2) };
+        });
+        let ps = &self.plane_sums;
+        let lsum: f64 = ps.iter().map(|p| p[0]).sum();
+        let ssum: f64 = ps.iter().map(|p| p[1]).sum();
+        let e = ps.iter().map(|p| p[2]).sum::<f64>() + ps.iter().map(|p| p[3]).sum::<f64>() + self.row_sums.iter().map(|r| r.0).sum::<f64>();
+        let change = self.row_sums.iter().fold(0.0f64, |a, r| a.max(r.1));
+        (lsum, ssum, e, change)
     }
 
     /// Advance `t` over `duration` (s) with steps that start at `dt_first`, grow by
@@ -728,219 +1178,8 @@ impl Conduction {
         Ok(a)
     }
 
-    /// Forget the extrapolation history (e.g. after the field was changed outside).
-    pub fn reset_history(&mut self) {
-        self.prev_inc.clear();
-        self.last_out.clear();
-    }
-
-    /// k, C (chord), surface resistance per cell, and the domain-face conductances, from
-    /// the iterate (t_old, guess).
-    fn coefficients(&mut self, props: &[ThermalProps], rho: &[f64], mat: &[u16], surface: bool) {
-        let theta = self.params.theta;
-        let sbc = self.params.surface;
-        let plane = self.grid.n[0] * self.grid.n[1];
-        let (t0, t1, h_old) = (&self.t_old, &self.guess, &self.h_old);
-        self.k
-            .par_chunks_mut(plane)
-            .zip(self.cap.par_chunks_mut(plane))
-            .zip(self.rs.par_chunks_mut(plane))
-            .enumerate()
-            .for_each(|(kk, ((k, cap), rs))| {
-                let o = kk * plane;
-                for c in 0..k.len() {
-                    let g = o + c;
-                    let m = mat[g];
-                    if m == VACUUM {
-                        k[c] = 0.0;
-                        cap[c] = 1.0;
-                        rs[c] = 0.0;
-                        continue;
-                    }
-                    let pr = &props[m as usize];
-                    let tm = t0[g] + theta * (t1[g] - t0[g]);
-                    k[c] = pr.k.at(tm);
-                    let d = t1[g] - t0[g];
-                    cap[c] = rho[g]
-                        * match &pr.cp {
-                            super::PropEval::Const(v) => *v,
-                            cp if d.abs() > 1e-9 * (1.0 + t0[g].abs()) => (cp.integral(t1[g]) - h_old[g]) / d,
-                            cp => cp.at(t0[g] + 0.5 * d),
-                        };
-                    if surface {
-                        rs[c] = sbc.resistance(tm, pr.eps.at(tm));
-                    }
-                }
-            });
-        // domain faces
-        let [nx, ny, nz] = self.grid.n;
-        let dx = self.grid.dx;
-        for f in 0..6 {
-            let bc = self.params.domain[f];
-            let axis = f / 2;
-            let hi = f % 2 == 1;
-            let fg = &mut self.face_g[f];
-            if bc == BoundaryCondition::Insulated {
-                fg.iter_mut().for_each(|v| *v = 0.0);
-                continue;
-            }
-            let (n1, n2) = match axis {
-                0 => (ny, nz),
-                1 => (nx, nz),
-                _ => (nx, ny),
-            };
-            for b2 in 0..n2 {
-                for b1 in 0..n1 {
-                    let (i, j, k) = match axis {
-                        0 => (if hi { nx - 1 } else { 0 }, b1, b2),
-                        1 => (b1, if hi { ny - 1 } else { 0 }, b2),
-                        _ => (b1, b2, if hi { nz - 1 } else { 0 }),
-                    };
-                    let g = i + nx * (j + ny * k);
-                    let m = mat[g];
-                    fg[b1 + n1 * b2] = if m == VACUUM {
-                        0.0
-                    } else {
-                        let pr = &props[m as usize];
-                        let tm = t0[g] + theta * (t1[g] - t0[g]);
-                        surface_g(self.k[g], bc.resistance(tm, pr.eps.at(tm)), dx[axis])
-                    };
-                }
-            }
-        }
-    }
-
-    /// w = Δt (A Tⁿ + S + b) with the current coefficients. Returns (Σ G (Tⁿ − T_amb)
-    /// over boundary faces, Σ S) per volume.
-    fn residual(&mut self, source: Option<&[f64]>, mat: &[u16], dt: f64) -> (f64, f64) {
-        let [nx, ny, nz] = self.grid.n;
-        let plane = nx * ny;
-        let inv = [1.0 / (self.grid.dx[0] * self.grid.dx[0]), 1.0 / (self.grid.dx[1] * self.grid.dx[1]), 1.0 / (self.grid.dx[2] * self.grid.dx[2])];
-        let dx = self.grid.dx;
-        let (k, rs, t) = (&self.k, &self.rs, &self.t_old);
-        let fg = &self.face_g;
-        let amb: [f64; 6] = std::array::from_fn(|f| self.params.domain[f].ambient());
-        let samb = self.params.surface.ambient();
-        let surface = self.params.surface != BoundaryCondition::Insulated;
-        let stride = [1usize, nx, plane];
-        let parts: Vec<(f64, f64)> = self
-            .w
-            .par_chunks_mut(plane)
-            .enumerate()
-            .map(|(kk, w)| {
-                let mut lsum = 0.0;
-                let mut ssum = 0.0;
-                for j in 0..ny {
-                    let inner_row = j > 0 && j + 1 < ny && kk > 0 && kk + 1 < nz;
-                    let mut i = 0;
-                    while i < nx {
-                        let g = i + nx * j + plane * kk;
-                        let c = i + nx * j;
-                        let kc = k[g];
-                        if mat[g] == VACUUM {
-                            w[c] = 0.0;
-                            i += 1;
-                            continue;
-                        }
-                        let tc = t[g];
-                        let s = source.map_or(0.0, |s| s[g]);
-                        ssum += s;
-                        if inner_row && i > 0 && i + 1 < nx {
-                            // interior cell: six neighbours inside the domain
-                            let mut flux = 0.0;
-                            for (a, st) in stride.iter().enumerate() {
-                                for nb in [g - st, g + st] {
-                                    let kn = k[nb];
-                                    flux += 2.0 * kc * kn / (kc + kn).max(f64::MIN_POSITIVE) * inv[a] * (t[nb] - tc);
-                                    if kn == 0.0 && surface {
-                                        let gb = surface_g(kc, rs[g], dx[a]);
-                                        flux += gb * (samb - tc);
-                                        lsum += gb * (tc - samb);
-                                    }
-                                }
-                            }
-                            w[c] = dt * (flux + s);
-                            i += 1;
-                            continue;
-                        }
-                        let mut flux = 0.0;
-                        let pos = [i, j, kk];
-                        let nn = [nx, ny, nz];
-                        for a in 0..3 {
-                            for hi in [false, true] {
-                                let edge = if hi { pos[a] + 1 == nn[a] } else { pos[a] == 0 };
-                                if edge {
-                                    let f = 2 * a + hi as usize;
-                                    let fi = match a {
-                                        0 => j + ny * kk,
-                                        1 => i + nx * kk,
-                                        _ => i + nx * j,
-                                    };
-                                    let gb = fg[f][fi];
-                                    flux += gb * (amb[f] - tc);
-                                    lsum += gb * (tc - amb[f]);
-                                    continue;
-                                }
-                                let nb = if hi { g + stride[a] } else { g - stride[a] };
-                                let kn = k[nb];
-                                if kn == 0.0 {
-                                    if surface {
-                                        let gb = surface_g(kc, rs[g], dx[a]);
-                                        flux += gb * (samb - tc);
-                                        lsum += gb * (tc - samb);
-                                    }
-                                } else {
-                                    flux += 2.0 * kc * kn / (kc + kn) * inv[a] * (t[nb] - tc);
-                                }
-                            }
-                        }
-                        w[c] = dt * (flux + s);
-                        i += 1;
-                    }
-                }
-                (lsum, ssum)
-            })
-            .collect();
-        parts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y))
-    }
-
-    /// The three implicit sweeps, in place in `w`. Returns Σ_a Σ boundary-G × Δ_a.
-    fn sweeps(&mut self, dt: f64, surface: bool) -> f64 {
-        let [nx, ny, nz] = self.grid.n;
-        let plane = nx * ny;
-        let tdt = self.params.theta * dt;
-        let dx = self.grid.dx;
-        let wp = SyncPtr(self.w.as_mut_ptr());
-        let (k, cap, rs) = (&self.k[..], &self.cap[..], &self.rs[..]);
-        let fg = &self.face_g;
-        let coef = |a: usize, mul: bool| SweepCoef { k, cap, rs, dx: dx[a], inv_dx2: 1.0 / (dx[a] * dx[a]), tdt, mul_cap: mul, surface };
-        // x: per plane, lines j (stride nx, gathered a row at a time), positions i
-        let cx = coef(0, false);
-        let ex: Vec<f64> = (0..nz)
-            .into_par_iter()
-            .map_init(Scratch::default, |s, kk| unsafe {
-                sweep_lines(&cx, wp, kk * plane, 1, nx, nx, ny, &fg[0][ny * kk..ny * kk + ny], &fg[1][ny * kk..ny * kk + ny], s)
-            })
-            .collect();
-        // y: per plane, lines i, positions j
-        let cy = coef(1, true);
-        let ey: Vec<f64> = (0..nz)
-            .into_par_iter()
-            .map_init(Scratch::default, |s, kk| unsafe {
-                sweep_lines(&cy, wp, kk * plane, nx, 1, ny, nx, &fg[2][nx * kk..nx * kk + nx], &fg[3][nx * kk..nx * kk + nx], s)
-            })
-            .collect();
-        // z: per row j, lines i, positions k
-        let cz = coef(2, true);
-        let ez: Vec<f64> = (0..ny)
-            .into_par_iter()
-            .map_init(Scratch::default, |s, j| unsafe {
-                sweep_lines(&cz, wp, nx * j, plane, 1, nz, nx, &fg[4][nx * j..nx * j + nx], &fg[5][nx * j..nx * j + nx], s)
-            })
-            .collect();
-        ex.iter().sum::<f64>() + ey.iter().sum::<f64>() + ez.iter().sum::<f64>()
-    }
 }
+
 
 /// Largest stable step of the explicit (forward Euler) scheme on this field:
 /// min over matter cells of ρ Cp / (2 k Σ_a 1/Δx_a²) (s), surface terms ignored.

@@ -67,6 +67,17 @@ impl PropEval {
         }
     }
 
+    /// The branch-free view if this is a table of at least two uniformly spaced knots.
+    #[inline]
+    pub fn uniform(&self) -> Option<Uniform<'_>> {
+        match self {
+            PropEval::Table { t, v, cum, slope, inv_h } if *inv_h > 0.0 && t.len() >= 2 => {
+                Some(Uniform { t, v, slope, cum, t_first: t[0], t_last: t[t.len() - 1], inv_h: *inv_h, imax: t.len() - 2 })
+            }
+            _ => None,
+        }
+    }
+
     /// Whether the property is a constant.
     pub fn is_const(&self) -> bool {
         matches!(self, PropEval::Const(_))
@@ -137,6 +148,51 @@ impl PropEval {
                     (self.integral(x1) - self.integral(x0)) / dx
                 }
             }
+        }
+    }
+}
+
+/// Branch-free evaluation of a uniformly spaced table ([`PropEval::uniform`]): the same
+/// values as [`PropEval::at`] and [`PropEval::integral`] inside the table (beyond its ends
+/// up to round-off), for the conduction's per-cell loops.
+#[derive(Clone, Copy, Debug)]
+pub struct Uniform<'a> {
+    t: &'a [f64],
+    v: &'a [f64],
+    slope: &'a [f64],
+    cum: &'a [f64],
+    t_first: f64,
+    t_last: f64,
+    inv_h: f64,
+    imax: usize,
+}
+
+impl Uniform<'_> {
+    /// x clamped to the table and its interval index.
+    #[inline(always)]
+    fn locate(&self, x: f64) -> (f64, usize) {
+        let xc = if x > self.t_first { x } else { self.t_first };
+        let xc = if xc < self.t_last { xc } else { self.t_last };
+        let i = (((xc - self.t_first) * self.inv_h) as usize).min(self.imax);
+        (xc, i)
+    }
+    /// Value at `x` (K).
+    #[inline(always)]
+    pub fn at(&self, x: f64) -> f64 {
+        let (xc, i) = self.locate(x);
+        // SAFETY: i ≤ imax = n − 2 and all four tables have n ≥ 2 entries
+        unsafe { self.v.get_unchecked(i) + self.slope.get_unchecked(i) * (xc - self.t.get_unchecked(i)) }
+    }
+    /// Antiderivative, as [`PropEval::integral`].
+    #[inline(always)]
+    pub fn integral(&self, x: f64) -> f64 {
+        let (xc, i) = self.locate(x);
+        // SAFETY: as in `at`
+        unsafe {
+            let dx = xc - self.t.get_unchecked(i);
+            let inner = self.cum.get_unchecked(i) + dx * (self.v.get_unchecked(i) + 0.5 * self.slope.get_unchecked(i) * dx);
+            let end = if x < self.t_first { *self.v.get_unchecked(0) } else { *self.v.get_unchecked(self.imax + 1) };
+            inner + end * (x - xc)
         }
     }
 }
@@ -310,6 +366,27 @@ mod tests {
             let ex = e.integral(x1) - e.integral(x0);
             assert!((ex - q).abs() < 1e-8 * q.abs(), "{ex} vs {q}");
         }
+    }
+
+    #[test]
+    fn uniform_view_matches_prop_eval() {
+        let g = library::graphite();
+        for p in [&g.conductivity, &g.heat_capacity] {
+            let e = PropEval::new(p).unwrap();
+            let u = e.uniform().expect("sampled tables are uniform");
+            for i in 0..800 {
+                let x = 20.0 + 5.0 * i as f64;
+                let (a, b) = (e.at(x), u.at(x));
+                assert!((a - b).abs() <= 1e-14 * a.abs(), "at {x}: {a} vs {b}");
+                let (a, b) = (e.integral(x), u.integral(x));
+                assert!((a - b).abs() <= 1e-13 * a.abs().max(1.0), "integral {x}: {a} vs {b}");
+                if x > 200.0 && x < 3500.0 {
+                    assert_eq!(e.at(x).to_bits(), u.at(x).to_bits(), "{x}");
+                    assert_eq!(e.integral(x).to_bits(), u.integral(x).to_bits(), "{x}");
+                }
+            }
+        }
+        assert!(PropEval::Const(1.0).uniform().is_none());
     }
 
     #[test]
