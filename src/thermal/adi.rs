@@ -41,7 +41,7 @@
 //! combined in order).
 
 
-use super::{check_cells, ThermalProps, VACUUM};
+use super::{check_cells, ThermalProps, Uniform, VACUUM};
 use crate::grid::{Boundary, Grid};
 use crate::material::{Material, Prop};
 use rayon::prelude::*;
@@ -671,6 +671,46 @@ unsafe fn z_row(cx: &PassCtx, gz: &[f64], guess: &[f64], w: SyncPtr, j: usize, a
     })
 }
 
+/// k at T* = Tⁿ + θ (T⁽ᵐ⁾ − Tⁿ) and the chord heat capacity per volume
+/// ρ (H(T⁽ᵐ⁾) − H(Tⁿ)) / (T⁽ᵐ⁾ − Tⁿ) (ρ Cp at the midpoint when the change is tiny) of cells of
+/// one material with uniform tables; `h` = H(Tⁿ). Branch-free main loop, the tiny changes
+/// fixed after it.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn coef_uniform_impl(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], t1: &[f64], h: &[f64], r: &[f64], k: &mut [f64], cap: &mut [f64]) {
+    let n = k.len();
+    let (t0, t1, h, r, cap) = (&t0[..n], &t1[..n], &h[..n], &r[..n], &mut cap[..n]);
+    for c in 0..n {
+        let d = t1[c] - t0[c];
+        k[c] = ku.at(t0[c] + theta * d);
+        cap[c] = r[c] * ((cu.integral(t1[c]) - h[c]) / d);
+    }
+    for c in 0..n {
+        let d = t1[c] - t0[c];
+        if !(d.abs() > 1e-9 * (1.0 + t0[c].abs())) {
+            cap[c] = r[c] * cu.at(t0[c] + 0.5 * d);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], t1: &[f64], h: &[f64], r: &[f64], k: &mut [f64], cap: &mut [f64]) {
+    coef_uniform_impl(ku, cu, theta, t0, t1, h, r, k, cap)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn coef_uniform(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], t1: &[f64], h: &[f64], r: &[f64], k: &mut [f64], cap: &mut [f64], avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: the CPU has AVX2 (checked by the caller)
+        return unsafe { coef_uniform_avx2(ku, cu, theta, t0, t1, h, r, k, cap) };
+    }
+    let _ = avx2;
+    coef_uniform_impl(ku, cu, theta, t0, t1, h, r, k, cap)
+}
+
 /// The conduction solver: owns its work arrays; call [`Conduction::step`] repeatedly.
 pub struct Conduction {
     grid: Grid,
@@ -929,8 +969,8 @@ impl Conduction {
                 if let Some(cu) = cu {
                     for c in 0..t.len() {
                         let x = w[c];
-                        lo = lo.min(x);
-                        hi = hi.max(x);
+                        lo = if x < lo { x } else { lo };
+                        hi = if x > hi { x } else { hi };
                         let hn = cu.integral(x);
                         dh += r[c] * (hn - h[c]);
                         h[c] = hn;
@@ -982,6 +1022,7 @@ impl Conduction {
         let sbc = self.params.surface;
         let plane = self.grid.n[0] * self.grid.n[1];
         let props = &self.props;
+        let avx2 = self.avx2;
         let (t0, h_old, w) = (&self.t_old, &self.h_old, &self.w);
         self.k
             .par_chunks_mut(plane)
@@ -1009,12 +1050,10 @@ impl Conduction {
                 };
                 if let Some((pr, ku, cu)) = fast {
                     let (t0, h, r) = (&t0[o..o + n], &h_old[o..o + n], &rho[o..o + n]);
-                    for c in 0..n {
-                        let tm = t0[c] + theta * (t1[c] - t0[c]);
-                        k[c] = ku.at(tm);
-                        let d = t1[c] - t0[c];
-                        cap[c] = r[c] * if d.abs() > 1e-9 * (1.0 + t0[c].abs()) { (cu.integral(t1[c]) - h[c]) / d } else { cu.at(t0[c] + 0.5 * d) };
-                        if surface {
+                    coef_uniform(&ku, &cu, theta, t0, t1, h, r, k, cap, avx2);
+                    if surface {
+                        for c in 0..n {
+                            let tm = t0[c] + theta * (t1[c] - t0[c]);
                             rs[c] = sbc.resistance(tm, pr.eps.at(tm));
                         }
                     }
@@ -1056,24 +1095,25 @@ impl Conduction {
                 fg.iter_mut().for_each(|v| *v = 0.0);
                 return;
             }
+            let nn = self.grid.n;
             let n1 = if axis == 0 { ny } else { nx };
-            for (b, v) in fg.iter_mut().enumerate() {
-                let (b1, b2) = (b % n1, b / n1);
-                let nn = self.grid.n;
-                let (i, j, kk) = match axis {
-                    0 => (if hi { nn[0] - 1 } else { 0 }, b1, b2),
-                    1 => (b1, if hi { nn[1] - 1 } else { 0 }, b2),
-                    _ => (b1, b2, if hi { nn[2] - 1 } else { 0 }),
-                };
-                let g = i + nx * (j + ny * kk);
-                let m = mat[g];
-                *v = if m == VACUUM {
-                    0.0
-                } else {
-                    let pr = &props[m as usize];
-                    let tm = t0[g] + theta * (t1[g] - t0[g]);
-                    surface_g(k[g], bc.resistance(tm, pr.eps.at(tm)), dx[axis])
-                };
+            for (b2, row) in fg.chunks_mut(n1).enumerate() {
+                for (b1, v) in row.iter_mut().enumerate() {
+                    let (i, j, kk) = match axis {
+                        0 => (if hi { nn[0] - 1 } else { 0 }, b1, b2),
+                        1 => (b1, if hi { nn[1] - 1 } else { 0 }, b2),
+                        _ => (b1, b2, if hi { nn[2] - 1 } else { 0 }),
+                    };
+                    let g = i + nx * (j + ny * kk);
+                    let m = mat[g];
+                    *v = if m == VACUUM {
+                        0.0
+                    } else {
+                        let pr = &props[m as usize];
+                        let tm = t0[g] + theta * (t1[g] - t0[g]);
+                        surface_g(k[g], bc.resistance(tm, pr.eps.at(tm)), dx[axis])
+                    };
+                }
             }
         });
     }

@@ -173,7 +173,8 @@ impl Uniform<'_> {
     fn locate(&self, x: f64) -> (f64, usize) {
         let xc = if x > self.t_first { x } else { self.t_first };
         let xc = if xc < self.t_last { xc } else { self.t_last };
-        let i = (((xc - self.t_first) * self.inv_h) as usize).min(self.imax);
+        // i32: packed conversion exists (the value is in [0, n − 1])
+        let i = (((xc - self.t_first) * self.inv_h) as i32).min(self.imax as i32) as usize;
         (xc, i)
     }
     /// Value at `x` (K).
