@@ -169,6 +169,56 @@ fn stiff_steps_are_bounded_and_second_order() {
     assert!(o1 > 1.9 && o2 > 1.9, "time order {o1}, {o2}");
 }
 
+/// Graphite k(T), Cp(T) with steps up to 1e4× the explicit limit: Picard (default tolerance
+/// 1e-3 K) converges every step, the time error falls at second order (self-convergence:
+/// Δt halved three times on a fixed grid, so the spatial error cancels), and the Picard
+/// tolerance moves the result by far less than the time error of the finest step (the
+/// accuracy check of the linearisation).
+#[test]
+fn stiff_nonlinear_steps_converge_at_second_order_with_picard() {
+    let nn = 320;
+    let g = Grid::new([0.0; 3], [1e-4, 1e-4, 1e-3], [nn, nn, 1]);
+    let mats = vec![library::graphite()];
+    let mode = |c: usize| {
+        let [i, j, _] = g.ijk(c);
+        (PI * (i as f64 + 0.5) / nn as f64).cos() * (PI * (j as f64 + 0.5) / nn as f64).cos()
+    };
+    let t0: Vec<f64> = (0..g.cells()).map(|c| 1000.0 + 500.0 * mode(c)).collect();
+    let rho = vec![1830.0; g.cells()];
+    let mat = vec![0u16; g.cells()];
+    let dte = explicit_dt_limit(&g, &t0, &rho, &mat, &mats).unwrap();
+    let t_end = 4e4 * dte;
+    let run = |steps: usize, tol: f64| {
+        let mut p = ThermalParams::uniform(BoundaryCondition::Insulated);
+        p.picard_tol = tol;
+        let mut c = Conduction::new(&g, p).unwrap();
+        let mut t = t0.clone();
+        let mut passes = 0;
+        for _ in 0..steps {
+            passes += c.step(&mut t, &rho, &mat, &mats, t_end / steps as f64).unwrap().iterations;
+        }
+        (t, passes)
+    };
+    let diff = |a: &[f64], b: &[f64]| a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    let runs: Vec<(Vec<f64>, usize)> = [4usize, 8, 16, 32].iter().map(|&s| run(s, 1e-3)).collect();
+    let d: Vec<f64> = (0..3).map(|i| diff(&runs[i].0, &runs[i + 1].0)).collect();
+    let (o1, o2) = ((d[0] / d[1]).log2(), (d[1] / d[2]).log2());
+    let (tight, tight_passes) = run(32, 1e-8);
+    let picard = diff(&runs[3].0, &tight);
+    let swing = |t: &[f64]| t.iter().fold(0.0f64, |m, &x| m.max(x)) - t.iter().fold(f64::INFINITY, |m, &x| m.min(x));
+    eprintln!(
+        "graphite, Δt = 1e4, 5e3, 2.5e3, 1.25e3 × explicit: differences {d:?} K, orders {o1:.3}, {o2:.3}; passes {:?}; Picard 1e-3 vs 1e-8 K at 32 steps: {picard:.2e} K ({tight_passes} passes); swing {:.0} → {:.0} K",
+        runs.iter().map(|r| r.1).collect::<Vec<_>>(),
+        swing(&t0),
+        swing(&tight)
+    );
+    assert!(runs[0].1 > 4 * 2, "non-linear steps take several Picard passes");
+    assert!(swing(&tight) > 0.2 * swing(&t0) && swing(&tight) < 0.8 * swing(&t0), "the field evolves over the run but is not flat");
+    assert!(o1 > 1.8 && o2 > 1.8, "time order {o1}, {o2}");
+    // the 32-step time error is about d[2] / 3 (Richardson); the Picard error is far below
+    assert!(picard < 0.05 * d[2], "Picard error {picard:e} K vs time-error estimate {:e} K", d[2] / 3.0);
+}
+
 /// Two materials in series between fixed temperatures: the steady flux is the exact
 /// series-resistance value (harmonic face conductivity), to round-off.
 #[test]
