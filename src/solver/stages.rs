@@ -8,7 +8,6 @@ use crate::hydro::stage::{DeviatorUpdate, HydroParams, HydroStage};
 use crate::material::damage::kanel_1996::{self, Kanel};
 use crate::material::eos::EosModel;
 use crate::material::strength::StrengthModel;
-use crate::material::CaloricCurve;
 use crate::scene::{Scene, ThermalBoundary};
 
 /// Strength models per material, as the hydro's deviator hook. A material without a
@@ -106,7 +105,11 @@ impl Stage for DamageStage {
 /// Heat conduction on the grid (implicit ADI) with the energy exchange to the particles.
 pub struct ThermalStage {
     cond: crate::thermal::adi::Conduction,
-    curves: Vec<CaloricCurve>,
+    /// Thermal properties per material: the particles get ρV ∫Cp dT over the cell's
+    /// temperature change, the heat content the conduction conserves, so no energy is lost
+    /// between grid and particles (a tabulated caloric curve would differ by its
+    /// tabulation error, ~1e-6 of the energy moved).
+    props: Vec<crate::thermal::ThermalProps>,
 }
 
 impl ThermalStage {
@@ -119,7 +122,7 @@ impl ThermalStage {
             ThermalBoundary::Radiative { emissivity, ambient } => BoundaryCondition::Radiative { emissivity: *emissivity, t_inf: *ambient },
         };
         let cond = crate::thermal::adi::Conduction::new(&s.target.domain.grid(), ThermalParams::uniform(bc))?;
-        Ok(ThermalStage { cond, curves: s.target.materials.iter().map(CaloricCurve::new).collect() })
+        Ok(ThermalStage { cond, props: crate::thermal::ThermalProps::all(&s.target.materials)? })
     }
 
     /// Conduct for `duration` in `steps` implicit steps growing geometrically (ratio 1.5),
@@ -160,15 +163,15 @@ impl Stage for ThermalStage {
         let t_old = transfer::cell_average(&g, &st.particles, &st.particles.temperature, &cm.mass);
         let mut t_new = t_old.clone();
         let info = self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt).map_err(StageError::Fatal)?;
-        // energy change per cell from the caloric curve of its material
+        // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de: Vec<f64> = (0..g.cells())
             .map(|c| {
                 let m = cm.material[c];
                 if m == transfer::VACUUM {
                     0.0
                 } else {
-                    let cu = &self.curves[m as usize];
-                    cm.mass[c] * (cu.energy(t_new[c]) - cu.energy(t_old[c]))
+                    let cp = &self.props[m as usize].cp;
+                    cm.mass[c] * (cp.integral(t_new[c]) - cp.integral(t_old[c]))
                 }
             })
             .collect();
@@ -183,5 +186,102 @@ impl Stage for ThermalStage {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod thermal_stage_tests {
+    use super::*;
+    use crate::material::CaloricCurve;
+    use crate::grid::Grid;
+    use crate::material::library;
+    use crate::particles::Particles;
+    use crate::thermal::adi::{BoundaryCondition, Conduction, ThermalParams};
+
+    /// 5³ graphite particles of one cell size, offset so that each straddles 8 cells of a
+    /// 6³ grid; the two x-first layers at 1500 K if `hot`, the rest at 500 K.
+    fn state(hot: bool) -> State {
+        let g = Grid::new([0.0; 3], [1e-3; 3], [6, 6, 6]);
+        let m = library::graphite();
+        let cu = CaloricCurve::new(&m);
+        let mut p = Particles::default();
+        for k in 0..5 {
+            for j in 0..5 {
+                for i in 0..5 {
+                    let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
+                    p.body.push(0);
+                    p.material.push(0);
+                    for a in 0..3 {
+                        p.x[a].push(x[a]);
+                        p.h[a].push(1e-3);
+                        p.u[a].push(0.0);
+                    }
+                    p.mass.push(m.density * 1e-9);
+                    p.rho.push(m.density);
+                    let t = if hot && i < 2 { 1500.0 } else { 500.0 };
+                    p.temperature.push(t);
+                    p.e.push(cu.energy(t));
+                    p.p.push(0.0);
+                    p.c.push(0.0);
+                }
+            }
+        }
+        State {
+            grid: g,
+            materials: vec![m],
+            particles: p,
+            time: 0.0,
+            step: 0,
+            pulse: 0,
+            deposited_energy: 0.0,
+            escaped_energy: 0.0,
+            deposited_per_cell: None,
+            boundary_energy_loss: 0.0,
+        }
+    }
+
+    fn stage(st: &State) -> ThermalStage {
+        let mut p = ThermalParams::uniform(BoundaryCondition::Insulated);
+        p.picard_tol = 1e-9;
+        ThermalStage { cond: Conduction::new(&st.grid, p).unwrap(), props: crate::thermal::ThermalProps::all(&st.materials).unwrap() }
+    }
+
+    fn energy(st: &State) -> f64 {
+        let p = &st.particles;
+        (0..p.len()).map(|i| p.mass[i] * p.e[i]).sum()
+    }
+
+    /// A uniform field in an insulated body: conduction is a no-op, and the particles'
+    /// energy is unchanged to round-off.
+    #[test]
+    fn no_op_conduction_keeps_particle_energy() {
+        let mut st = state(false);
+        let e0 = energy(&st);
+        let mut th = stage(&st);
+        th.run(&mut st, 0.5).unwrap();
+        let e1 = energy(&st);
+        assert!((e1 - e0).abs() <= 1e-13 * e0, "{e0} → {e1}");
+        assert_eq!(st.boundary_energy_loss, 0.0);
+        assert!(st.particles.temperature.iter().all(|&t| (t - 500.0).abs() < 1e-9));
+    }
+
+    /// A hot layer conducting into the rest of an insulated body: the energy the grid
+    /// moves goes back to the particles without loss (Σ m e conserved to the Picard
+    /// tolerance, 1e-9 K here), and heat did flow.
+    #[test]
+    fn conduction_moves_energy_between_particles_without_loss() {
+        let mut st = state(true);
+        let e0 = energy(&st);
+        let hot0: f64 = (0..st.particles.len()).filter(|&i| st.particles.x[0][i] < 2.5e-3).map(|i| st.particles.mass[i] * st.particles.e[i]).sum();
+        let mut th = stage(&st);
+        for _ in 0..4 {
+            th.run(&mut st, 2e-3).unwrap();
+        }
+        let e1 = energy(&st);
+        let hot1: f64 = (0..st.particles.len()).filter(|&i| st.particles.x[0][i] < 2.5e-3).map(|i| st.particles.mass[i] * st.particles.e[i]).sum();
+        let moved = hot0 - hot1;
+        eprintln!("particle energy {e0:.9e} → {e1:.9e} J (rel {:.2e}); moved out of the hot layers {moved:.4e} J", (e1 - e0) / e0);
+        assert!(moved > 1e-3 * hot0, "heat flowed: {moved}");
+        assert!((e1 - e0).abs() <= 1e-9 * moved, "lost {} J of {moved} J moved", e0 - e1);
     }
 }
