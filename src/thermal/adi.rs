@@ -33,13 +33,20 @@
 //! half cell; radiation is linearised as h_r = εσ(T*² + T∞²)(T* + T∞) at the cell value
 //! of the iterate, so at convergence the flux is εσ(T*⁴ − T∞⁴) exactly.
 //!
-//! Lines: each sweep solves all lines of one direction with the Thomas algorithm, a whole
-//! row of lines interleaved (`tridiag::thomas_rows`): y and z lines straight from the
-//! x-fastest arrays (a row of x-adjacent lines is contiguous), x lines by gathering one
-//! position of all lines of a plane at a time; planes (x, y) or rows (z) in parallel with
-//! rayon; grids under 2¹⁵ cells run on one thread. No reduction depends on the thread count (per-plane sums
-//! combined in order).
-
+//! The accuracy check is tested (`tests/thermal_adi.rs`, graphite at steps 1.25e3–1e4× the
+//! explicit limit): the tolerance 1e-3 K moves the result by 8.5e-6 K against a 9e-3 K
+//! time error, and the time error falls at second order (1.97, 2.01).
+//!
+//! One Picard pass, with few passes over memory: (1) k, C and the surface resistance per
+//! cell; (2) per z plane, in parallel: the face conductances of the plane (harmonic means;
+//! the z faces kept for the z sweep), the right-hand side, the x sweep on the plane
+//! transposed into per-thread buffers (x lines contiguous) and the y sweep in place;
+//! (3) per y row, in parallel: the z sweep, the new iterate Tⁿ + Δ₃ and its change. Every
+//! sweep solves its lines with the Thomas algorithm interleaved (the lines of one position
+//! contiguous, so the recurrence runs over vector lanes; AVX2 when the CPU has it, without
+//! fused multiply-add, so the bits are those of the baseline build). Grids under 2¹⁵
+//! cells run on one thread. No reduction depends on the thread count (per-plane and
+//! per-row sums combined in order).
 
 use super::{check_cells, ThermalProps, Uniform, VACUUM};
 use crate::grid::{Boundary, Grid};
