@@ -8,7 +8,8 @@
 //! q = E_incident/2^62 (u64, exact and associative), so the field and the bookkeeping are
 //! bit-identical for any thread count and any split of the rays; per ray the escaped
 //! energy is its initial quanta minus its deposits, so deposited + escaped = incident
-//! exactly in quanta (the f64 sums then agree to ~1e-16).
+//! exactly in quanta (the f64 sums then agree to ~1e-16). Under MPI the rays are split
+//! over the ranks and the quanta summed over them, with the same exactness.
 
 use super::optics::Ray;
 use super::stopping::StoppingTable;
@@ -67,6 +68,10 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
     }
     let q = incident / (1u64 << 62) as f64;
     let inv_q = 1.0 / q;
+    // MPI (METHOD.md §5): each rank traces its share of the rays; the quanta are summed
+    // over the ranks below — exact integers, so the field is that of one rank
+    let comm = crate::parallel::world();
+    let rays = &rays[crate::parallel::share(rays.len(), comm.size(), comm.rank())];
     let nthreads = rayon::current_num_threads().max(1);
     let next = AtomicUsize::new(0);
     let nchunks = rays.len().div_ceil(CHUNK);
@@ -102,6 +107,10 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
         esc += e;
         steps += s;
     }
+    let mut totals = [inc, esc, steps];
+    comm.sum_u64(&mut acc);
+    comm.sum_u64(&mut totals);
+    let [inc, esc, steps] = totals;
     let dep: u64 = acc.iter().sum();
     debug_assert_eq!(dep + esc, inc);
     let field: Vec<f64> = acc.iter().map(|&n| n as f64 * q).collect();

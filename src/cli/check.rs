@@ -39,6 +39,9 @@ pub fn summary(s: &Scene, plan: &Plan) -> String {
 }
 
 pub fn main(a: CheckArgs) -> i32 {
+    if !crate::parallel::world().is_root() {
+        return 0;
+    }
     let s = match a.scene.load() {
         Ok(s) => s,
         Err(code) => return code,

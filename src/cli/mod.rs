@@ -112,6 +112,15 @@ pub fn main() -> i32 {
             return code;
         }
     };
+    // under mpirun (feature `mpi`): `run` is distributed, `check` prints on rank 0
+    let _mpi = crate::parallel::start();
+    let comm = crate::parallel::world();
+    if comm.size() > 1 && !matches!(cli.cmd, Cmd::Run(_) | Cmd::Check(_)) {
+        if comm.is_root() {
+            eprintln!("error: only `fpic run` and `fpic check` run under mpirun; start the other commands without it");
+        }
+        return EXIT_INPUT;
+    }
     match cli.cmd {
         Cmd::Run(a) => run::main(a),
         Cmd::Check(a) => check::main(a),

@@ -122,10 +122,19 @@ pub fn main(a: RunArgs) -> i32 {
         }
     };
     let threads = super::set_threads(a.threads);
+    // under mpirun every rank runs the scene; rank 0 alone reports and writes
+    let comm = crate::parallel::world();
+    let root = comm.is_root();
+    if comm.size() > 1 && a.convergence {
+        if root {
+            eprintln!("error: --convergence does not run under mpirun yet; run it without mpirun");
+        }
+        return super::EXIT_INPUT;
+    }
     let out_dir = a.out.clone().unwrap_or_else(|| default_out(&s));
     let ck = out_dir.join("checkpoint.fpic");
     let opts = RunOptions {
-        progress: !a.quiet,
+        progress: !a.quiet && root,
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
         cancel: Some(cancel_flag()),
         checkpoint_path: Some(ck.clone()),
@@ -140,10 +149,11 @@ pub fn main(a: RunArgs) -> i32 {
     if a.convergence {
         return super::convergence::main(&a, &s, &out_dir, &opts);
     }
-    if !a.quiet {
+    if !a.quiet && root {
         let plan = solver::Plan::new(&s);
         let on: Vec<&str> = plan.decisions.iter().filter(|d| d.on).map(|d| d.module).collect();
-        eprintln!("fpic: running `{}` on {threads} thread(s): {}; output to {}", s.name, on.join(", "), out_dir.display());
+        let ranks = if comm.size() > 1 { format!("{} ranks × ", comm.size()) } else { String::new() };
+        eprintln!("fpic: running `{}` on {ranks}{threads} thread(s): {}; output to {}", s.name, on.join(", "), out_dir.display());
     }
     let out = match solver::run::run_resumable(&s, &opts, a.restart.as_deref()) {
         Ok(o) => o,
@@ -158,6 +168,10 @@ pub fn main(a: RunArgs) -> i32 {
             return EXIT_RUN;
         }
     };
+    let level = out.verdict.get("verdict").and_then(|v| v.as_str()).unwrap_or("failure");
+    if !root {
+        return fail_code(level, a.fail_on.as_deref());
+    }
     match finish(&out_dir, &out) {
         Ok(files) => {
             // the run is complete: its checkpoint is stale
@@ -173,7 +187,6 @@ pub fn main(a: RunArgs) -> i32 {
             return EXIT_RUN;
         }
     }
-    let level = out.verdict.get("verdict").and_then(|v| v.as_str()).unwrap_or("failure");
     println!("verdict: {level}");
     if let Some(c) = out.verdict.get("criteria").and_then(|c| c.as_array()) {
         for c in c.iter().take(3) {

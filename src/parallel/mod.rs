@@ -1,23 +1,74 @@
-//! Domain decomposition (paper §3, METHOD.md §5): a 3D Cartesian block decomposition of
-//! the grid with ghost layers of the stencil depth, and the communicator abstraction the
-//! physics is written against. This build runs one rank ([`Serial`]); the `mpi` feature
-//! is where the MPI communicator will live.
+//! Domain decomposition (paper §3, METHOD.md §5): the communicator abstraction the
+//! physics is written against, the 3D Cartesian block decomposition of the grid with
+//! ghost layers of the stencil depth, and the distributed partitioned tridiagonal sweep.
+//!
+//! What runs distributed today (`mpirun -n P fpic run`, feature `mpi`): the beam
+//! deposition (rays split evenly over the ranks, per-cell deposits summed exactly as
+//! integer energy quanta, so every rank holds the bit-identical field of one rank) and
+//! the global decisions of the stepper (interrupt, checkpoint). The particle state, the
+//! hydro, strength, damage and the thermal stages are *replicated*: every rank advances
+//! the whole domain with the same deterministic code, so dt, histories, peaks and the
+//! verdict agree across ranks without communication. Rank 0 alone writes the outputs.
+//! The block decomposition of the hydro with ghost exchange and particle migration is
+//! not implemented (see `describe_decomposition` and docs/mpi.md).
 
 use crate::grid::Grid;
+use std::cell::RefCell;
+use std::rc::Rc;
+
+#[cfg(feature = "mpi")]
+pub mod mpi;
+pub mod sweep;
 
 /// Ghost layers of the FPIC stencil (the paper uses 4).
 pub const GHOST: usize = 4;
 
-/// What the physics needs from a communicator.
+/// What the physics needs from a communicator. Every reduction is deterministic: values
+/// are combined in rank order on every rank, so the result does not depend on the order
+/// in which messages arrive, and every rank gets the same bits.
 pub trait Comm {
     fn rank(&self) -> usize;
     fn size(&self) -> usize;
-    /// Global minimum (dt).
-    fn min(&self, x: f64) -> f64;
+    /// Wait for every rank.
+    fn barrier(&self);
+    /// Every rank's bytes, in rank order, on every rank.
+    fn all_gather_bytes(&self, data: &[u8]) -> Vec<Vec<u8>>;
+    /// Replace `data` on every rank by `root`'s `data`.
+    fn broadcast_bytes(&self, root: usize, data: &mut Vec<u8>);
+    /// Element-wise sum over ranks in place (integers: exact, order-free).
+    fn sum_u64(&self, v: &mut [u64]);
+
+    /// Every rank's values, in rank order.
+    fn all_gather_f64(&self, x: &[f64]) -> Vec<Vec<f64>> {
+        let bytes: Vec<u8> = x.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.all_gather_bytes(&bytes).iter().map(|b| b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()).collect()
+    }
+    /// Global minimum (dt); NaN on a rank is ignored as `f64::min` does.
+    fn min(&self, x: f64) -> f64 {
+        self.fold(x, f64::min)
+    }
     /// Global maximum (peaks).
-    fn max(&self, x: f64) -> f64;
-    /// Global sum, in rank order (deterministic).
-    fn sum(&self, x: f64) -> f64;
+    fn max(&self, x: f64) -> f64 {
+        self.fold(x, f64::max)
+    }
+    /// Global sum, added in rank order (deterministic).
+    fn sum(&self, x: f64) -> f64 {
+        self.fold(x, |a, b| a + b)
+    }
+    /// `x` of rank 0 combined with those of ranks 1, 2, … in order by `f`.
+    fn fold(&self, x: f64, f: fn(f64, f64) -> f64) -> f64 {
+        if self.size() == 1 {
+            return x;
+        }
+        let all = self.all_gather_f64(&[x]);
+        let mut it = all.iter().map(|v| v.first().copied().unwrap_or(f64::NAN));
+        let first = it.next().unwrap_or(x);
+        it.fold(first, f)
+    }
+    /// Rank 0 writes the outputs.
+    fn is_root(&self) -> bool {
+        self.rank() == 0
+    }
 }
 
 /// The one-rank communicator.
@@ -30,15 +81,59 @@ impl Comm for Serial {
     fn size(&self) -> usize {
         1
     }
-    fn min(&self, x: f64) -> f64 {
-        x
+    fn barrier(&self) {}
+    fn all_gather_bytes(&self, data: &[u8]) -> Vec<Vec<u8>> {
+        vec![data.to_vec()]
     }
-    fn max(&self, x: f64) -> f64 {
-        x
+    fn broadcast_bytes(&self, _root: usize, _data: &mut Vec<u8>) {}
+    fn sum_u64(&self, _v: &mut [u64]) {}
+}
+
+thread_local! {
+    static WORLD: RefCell<Rc<dyn Comm>> = RefCell::new(Rc::new(Serial));
+}
+
+/// The communicator of the calling thread: the MPI world on the thread that called
+/// [`set_world`] (the main thread of `fpic run` under mpirun), [`Serial`] everywhere
+/// else — so work started on other threads (e.g. a sweep's parallel runs) never joins a
+/// collective the other ranks do not make.
+pub fn world() -> Rc<dyn Comm> {
+    WORLD.with(|w| w.borrow().clone())
+}
+
+/// Make `c` the communicator of the calling thread (returns the previous one).
+pub fn set_world(c: Rc<dyn Comm>) -> Rc<dyn Comm> {
+    WORLD.with(|w| std::mem::replace(&mut *w.borrow_mut(), c))
+}
+
+/// Start MPI when this process was launched by mpirun (feature `mpi`) and make it the
+/// calling thread's [`world`]. The returned guard finalises MPI when dropped; None in a
+/// serial run.
+pub fn start() -> Option<Box<dyn std::any::Any>> {
+    #[cfg(feature = "mpi")]
+    if let Some((c, g)) = mpi::init() {
+        set_world(Rc::new(c));
+        return Some(Box::new(g));
     }
-    fn sum(&self, x: f64) -> f64 {
-        x
+    None
+}
+
+/// `flags` or-ed over the ranks (every rank gets the same answer): for decisions a rank
+/// may reach alone, such as a signal or a wall-clock deadline.
+pub fn any<const N: usize>(comm: &dyn Comm, flags: [bool; N]) -> [bool; N] {
+    if comm.size() == 1 {
+        return flags;
     }
+    let mut v = flags.map(u64::from);
+    comm.sum_u64(&mut v);
+    v.map(|x| x > 0)
+}
+
+/// Half-open range of the items `0..n` that rank `r` of `p` owns (contiguous blocks in
+/// rank order, sizes differing by at most one).
+pub fn share(n: usize, p: usize, r: usize) -> std::ops::Range<usize> {
+    let (lo, hi) = block_range(n, p.max(1), r.min(p.max(1) - 1));
+    lo..hi
 }
 
 /// Ranks along x, y, z for `ranks` processes: the factorisation that minimises the
@@ -103,7 +198,8 @@ pub fn describe_decomposition(grid: &Grid, ranks: usize) -> String {
     }
     // a hydro exchange moves ~10 f64 per ghost cell (velocity, pressure, density, energy, sizes)
     s += &format!("# ghost traffic per hydro exchange: {} cells in all, {:.2} MiB (10 doubles per cell), largest rank {:.2} MiB\n", total, total as f64 * 80.0 / 1048576.0, max_ghost as f64 * 80.0 / 1048576.0);
-    s += "# note: this build runs one rank; the MPI communicator (feature `mpi`) is not implemented yet\n";
+    s += "# note: with the `mpi` feature, `mpirun -n N fpic run` distributes the beam deposition over the ranks;\n";
+    s += "#       the hydro and thermal stages are replicated on every rank (this block decomposition is not used yet)\n";
     s
 }
 

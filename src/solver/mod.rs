@@ -62,7 +62,7 @@ pub fn verdict_doc(
             })
             .collect(),
         modules,
-        Numerics { cells: grid.n, dx_m: grid.dx[0], steps, runtime_s: runtime, threads, ranks: 1 },
+        Numerics { cells: grid.n, dx_m: grid.dx[0], steps, runtime_s: runtime, threads, ranks: crate::parallel::world().size() },
     );
     let mut j: serde_json::Value = serde_json::from_str(&doc.to_json_string()).unwrap_or(serde_json::Value::Null);
     if let Some(o) = j.as_object_mut() {

@@ -486,6 +486,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     let period = s.beam.as_ref().map(|b| b.pulses.period).unwrap_or(end_time);
     let est_steps = (end_time / (if plan.hydro { s.numerics.cfl * grid.dx.iter().cloned().fold(f64::INFINITY, f64::min) / c_max } else { end_time / 8.0 })).ceil() as u64 + 8;
     let bar = progress_bar(opts.progress, est_steps * n_pulses as u64);
+    let comm = crate::parallel::world();
     let cancelled = || opts.cancel.as_ref().map(|c| c.load(Ordering::Relaxed)).unwrap_or(false);
     let mut backup = st.particles.clone();
     let mut cm;
@@ -522,16 +523,20 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 Some(CheckpointEvery::Wall(t)) => last_ck.2.elapsed().as_secs_f64() >= *t,
                 None => false,
             };
+            // MPI: a signal or the wall clock may reach the ranks at different steps
+            let [stop, due] = crate::parallel::any(&*comm, [stop, due]);
             if (due || stop) && opts.checkpoint_path.is_some() {
                 let path = opts.checkpoint_path.as_ref().unwrap();
                 let mut p2 = prog.clone();
                 p2.wall_before += wall.elapsed().as_secs_f64();
                 let caches: Vec<Vec<u32>> = dynamic.iter().map(|d| d.cache()).collect();
                 let extra = encode_extra(s, &p2, &book, &snapshots, &caches)?;
-                if let Some(dir) = path.parent() {
-                    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                if comm.is_root() {
+                    if let Some(dir) = path.parent() {
+                        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                    }
+                    crate::io::checkpoint::write_checkpoint(path, &st, &extra)?;
                 }
-                crate::io::checkpoint::write_checkpoint(path, &st, &extra)?;
                 last_ck = (st.step, st.time, Instant::now());
                 if stop {
                     if let Some(b) = &bar {
@@ -759,7 +764,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         git_hash: env!("FPIC_GIT_HASH").into(),
         command_line: opts.command_line.clone(),
         threads,
-        ranks: 1,
+        ranks: comm.size(),
         start_time,
         runtime_s: runtime,
     };

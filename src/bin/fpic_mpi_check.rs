@@ -1,0 +1,107 @@
+//! `mpirun -n P fpic-mpi-check` (feature `mpi`): checks of the MPI layer that need real
+//! ranks, run by .ci/run — not by `cargo test`, which runs without mpirun. Prints one JSON
+//! line per check on rank 0 and exits 1 if any failed (on every rank).
+//!
+//! - reductions: min / max / sum of per-rank values equal the rank-order fold computed
+//!   locally (bit for bit, on every rank); the integer sum is exact; all-gather keeps the
+//!   rank order; broadcast delivers rank 0's bytes.
+//! - the distributed partitioned tridiagonal sweep (METHOD.md §5) against a direct solve
+//!   (Thomas) and against the serial partitioned sweep on the same blocks (bit for bit),
+//!   for a random diagonally dominant line and an implicit conduction line.
+
+use fpic::parallel::{self, share, Comm};
+use fpic::thermal::tridiag;
+
+fn report(comm: &dyn Comm, name: &str, passed: bool, detail: serde_json::Value) -> bool {
+    // a check passes only if it passed on every rank
+    let [failed] = parallel::any(comm, [!passed]);
+    if comm.is_root() {
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout(), "{}", serde_json::json!({ "check": name, "ranks": comm.size(), "passed": !failed, "detail": detail }));
+    }
+    !failed
+}
+
+fn reductions(comm: &dyn Comm) -> bool {
+    let (r, p) = (comm.rank(), comm.size());
+    let x = |k: usize| 0.1 * (k as f64 + 1.0) + 1e-17 * k as f64;
+    let serial_sum = (1..p).fold(x(0), |s, k| s + x(k));
+    let sum = comm.sum(x(r));
+    let min = comm.min(x(r));
+    let max = comm.max(x(r));
+    let gathered = comm.all_gather_f64(&vec![r as f64; r + 1]);
+    let order = gathered.len() == p && gathered.iter().enumerate().all(|(k, v)| v.len() == k + 1 && v.iter().all(|&y| y == k as f64));
+    let mut ints = [1u64 << 60, r as u64];
+    comm.sum_u64(&mut ints);
+    let exact = ints == [(1u64 << 60) * p as u64, (p * (p - 1) / 2) as u64];
+    let mut bytes = if r == 0 { b"rank 0 says hello".to_vec() } else { vec![7u8; r] };
+    comm.broadcast_bytes(0, &mut bytes);
+    comm.barrier();
+    let ok = sum == serial_sum && min == x(0) && max == x(p - 1) && order && exact && bytes == b"rank 0 says hello";
+    report(comm, "reductions", ok, serde_json::json!({ "sum": sum, "rank_order_sum": serial_sum, "min": min, "max": max, "gather_in_rank_order": order, "integer_sum_exact": exact }))
+}
+
+/// Row `i` of a line: random diagonally dominant, or backward-Euler conduction with a
+/// diffusion number varying along the line (insulated ends).
+fn line(kind: &str, n: usize) -> [Vec<f64>; 4] {
+    let mut z = 0x2545F4914F6CDD1Du64 ^ n as u64;
+    let mut next = move || {
+        z ^= z << 13;
+        z ^= z >> 7;
+        z ^= z << 17;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut a, mut b, mut c, mut d) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for i in 0..n {
+        if kind == "random" {
+            a[i] = next() * 2.0 - 1.0;
+            c[i] = next() * 2.0 - 1.0;
+            b[i] = a[i].abs() + c[i].abs() + 0.1 + next();
+            d[i] = next() * 2.0 - 1.0;
+        } else {
+            let k = 50.0 * (1.0 + (i as f64 * 0.01).sin().abs());
+            a[i] = if i > 0 { -k } else { 0.0 };
+            c[i] = if i + 1 < n { -k } else { 0.0 };
+            b[i] = 1.0 - a[i] - c[i];
+            d[i] = 300.0 + 1000.0 * (-((i as f64 - n as f64 / 3.0) / 20.0).powi(2)).exp();
+        }
+    }
+    [a, b, c, d]
+}
+
+fn sweeps(comm: &dyn Comm) -> bool {
+    let (r, p) = (comm.rank(), comm.size());
+    let mut all_ok = true;
+    for kind in ["random", "conduction"] {
+        for n in [p, 97, 1000, 4099] {
+            let [a, b, c, d] = line(kind, n);
+            let g = share(n, p, r);
+            let mine = parallel::sweep::solve(comm, &a[g.clone()], &b[g.clone()], &c[g.clone()], &d[g]);
+            let ok_local = mine.is_ok();
+            let x: Vec<f64> = comm.all_gather_f64(&mine.unwrap_or_default()).concat();
+            let (mut xt, mut scr) = (vec![0.0; n], vec![0.0; n]);
+            let direct = tridiag::thomas(&a, &b, &c, &d, &mut xt, &mut scr).is_ok();
+            let starts: Vec<usize> = (0..p).map(|k| share(n, p, k).start).collect();
+            let mut xp = vec![0.0; n];
+            let serial = tridiag::partitioned_solve(&a, &b, &c, &d, &starts, &mut xp).is_ok();
+            let scale = xt.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let err = if x.len() == n { x.iter().zip(&xt).fold(0.0f64, |m, (u, v)| m.max((u - v).abs())) / scale } else { f64::INFINITY };
+            let identical = x == xp;
+            let ok = ok_local && direct && serial && err <= 1e-12 && identical;
+            all_ok &= report(comm, "distributed_tridiagonal", ok, serde_json::json!({ "line": kind, "n": n, "max_error_vs_thomas_relative": err, "bitwise_equal_serial_partitioned": identical }));
+        }
+    }
+    all_ok
+}
+
+fn main() {
+    let guard = parallel::start();
+    let comm = parallel::world();
+    if guard.is_none() && comm.is_root() {
+        eprintln!("fpic-mpi-check: not started by mpirun; checking one rank");
+    }
+    let ok = reductions(&*comm) & sweeps(&*comm);
+    parallel::set_world(std::rc::Rc::new(parallel::Serial));
+    drop(guard);
+    std::process::exit(if ok { 0 } else { 1 });
+}

@@ -1,0 +1,89 @@
+//! The MPI communicator (feature `mpi`, rsmpi 0.8 over the system's Open MPI): MPI is
+//! started only when the process was launched by mpirun/mpiexec (their environment
+//! variables say so), so an MPI build run by hand behaves as the serial one.
+
+use super::Comm;
+use mpi::datatype::PartitionMut;
+use mpi::topology::SimpleCommunicator;
+use mpi::traits::*;
+use mpi::Count;
+
+/// The world communicator of an MPI run.
+pub struct MpiComm {
+    world: SimpleCommunicator,
+}
+
+/// Keeps MPI initialised; dropping it finalises MPI.
+pub struct Guard {
+    _universe: mpi::environment::Universe,
+}
+
+/// Whether this process was started by an MPI launcher (Open MPI, PMIx, MPICH/Hydra).
+pub fn launched_by_mpirun() -> bool {
+    ["OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_SIZE", "PMI_RANK"].iter().any(|v| std::env::var_os(v).is_some())
+}
+
+/// Start MPI if launched by mpirun: the communicator and the guard that finalises MPI.
+pub fn init() -> Option<(MpiComm, Guard)> {
+    if !launched_by_mpirun() {
+        return None;
+    }
+    let universe = mpi::initialize()?;
+    let world = universe.world();
+    Some((MpiComm { world }, Guard { _universe: universe }))
+}
+
+fn count(n: usize) -> Count {
+    Count::try_from(n).unwrap_or(Count::MAX)
+}
+
+impl Comm for MpiComm {
+    fn rank(&self) -> usize {
+        self.world.rank() as usize
+    }
+    fn size(&self) -> usize {
+        self.world.size() as usize
+    }
+    fn barrier(&self) {
+        self.world.barrier();
+    }
+    fn all_gather_bytes(&self, data: &[u8]) -> Vec<Vec<u8>> {
+        let p = self.size();
+        let mut lens = vec![0u64; p];
+        self.world.all_gather_into(&(data.len() as u64), &mut lens[..]);
+        let counts: Vec<Count> = lens.iter().map(|&l| count(l as usize)).collect();
+        let mut displs = Vec::with_capacity(p);
+        let mut at: Count = 0;
+        for &c in &counts {
+            displs.push(at);
+            at = at.saturating_add(c);
+        }
+        let total: usize = lens.iter().map(|&l| l as usize).sum();
+        let mut buf = vec![0u8; total];
+        {
+            let mut part = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
+            self.world.all_gather_varcount_into(data, &mut part);
+        }
+        let mut out = Vec::with_capacity(p);
+        let mut off = 0;
+        for &l in &lens {
+            out.push(buf[off..off + l as usize].to_vec());
+            off += l as usize;
+        }
+        out
+    }
+    fn broadcast_bytes(&self, root: usize, data: &mut Vec<u8>) {
+        let r = self.world.process_at_rank(root as i32);
+        let mut n = data.len() as u64;
+        r.broadcast_into(&mut n);
+        data.resize(n as usize, 0);
+        r.broadcast_into(&mut data[..]);
+    }
+    fn sum_u64(&self, v: &mut [u64]) {
+        if self.size() == 1 || v.is_empty() {
+            return;
+        }
+        let send = v.to_vec();
+        self.world.all_reduce_into(&send[..], v, mpi::collective::SystemOperation::sum());
+    }
+}

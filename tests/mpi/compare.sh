@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# The MPI acceptance check (issue 9), run by .ci/run on an `--features mpi` build:
+#   1. fpic-mpi-check under mpirun: reductions and the distributed tridiagonal sweep;
+#   2. each scene below run on one rank and under `mpirun -n $RANKS`: every peak, criterion
+#      value, deposited energy, history.csv entry and results.h5 cell field must agree
+#      within 1e-10 relative, with the same verdict (compare.py).
+# Usage: tests/mpi/compare.sh [RANKS [CASE...]]   (default 2 ranks, every case; more ranks
+# than cores run oversubscribed)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+RANKS="${1:-2}"
+shift || true
+only=("$@")
+BIN=target/release/fpic
+CHECK=target/release/fpic-mpi-check
+MPIRUN=(mpirun --oversubscribe -n "$RANKS")
+if [ "$(id -u)" -eq 0 ]; then MPIRUN=(mpirun --allow-run-as-root --oversubscribe -n "$RANKS"); fi
+# one thread per rank: the ranks share the cores (results do not depend on the count)
+export RAYON_NUM_THREADS=1
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+
+"${MPIRUN[@]}" "$CHECK"
+
+# name | scene argument (empty: the built-in default scene) | --set overrides
+cases=(
+  "default||target.domain.cell=\"0.8 mm\""
+  "beam-thin-slab|validation/beam-thin-slab/scene.toml|target.domain.cell=\"0.25 mm\""
+  "thermal-pulse-train|validation/thermal-pulse-train/scene.toml|"
+)
+for c in "${cases[@]}"; do
+  IFS='|' read -r name scene set <<<"$c"
+  if [ ${#only[@]} -gt 0 ] && [[ ! " ${only[*]} " == *" $name "* ]]; then continue; fi
+  args=(run --quiet)
+  [ -n "$scene" ] && args+=("$scene")
+  [ -n "$set" ] && args+=(--set "$set")
+  t0=$(date +%s%N)
+  "$BIN" "${args[@]}" --out "$work/$name-1" >"$work/$name-1.log" 2>&1 || { cat "$work/$name-1.log"; exit 1; }
+  t1=$(date +%s%N)
+  "${MPIRUN[@]}" "$BIN" "${args[@]}" --out "$work/$name-$RANKS" >"$work/$name-$RANKS.log" 2>&1 || { cat "$work/$name-$RANKS.log"; exit 1; }
+  t2=$(date +%s%N)
+  python3 tests/mpi/compare.py "$name" "$work/$name-1" "$work/$name-$RANKS" "$RANKS" $(((t1 - t0) / 1000000)) $(((t2 - t1) / 1000000))
+done
