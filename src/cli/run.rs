@@ -157,6 +157,7 @@ pub fn main(a: RunArgs) -> i32 {
     }
     let out = match solver::run::run_resumable(&s, &opts, a.restart.as_deref()) {
         Ok(o) => o,
+        Err(solver::run::RunError::Interrupted { .. }) if !root => return EXIT_INTERRUPTED,
         Err(solver::run::RunError::Interrupted { path, time, step }) => {
             eprintln!("fpic: interrupted at t = {time:.6e} s (step {step}); the state is saved in {path}");
             eprintln!("resume with: fpic run --restart {path} --out {}", out_dir.display());

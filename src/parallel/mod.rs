@@ -142,11 +142,11 @@ pub fn factor(grid: &Grid, ranks: usize) -> [usize; 3] {
     let mut best = ([1, 1, ranks.max(1)], f64::INFINITY);
     let r = ranks.max(1);
     for px in 1..=r {
-        if r % px != 0 {
+        if !r.is_multiple_of(px) {
             continue;
         }
         for py in 1..=r / px {
-            if (r / px) % py != 0 {
+            if !(r / px).is_multiple_of(py) {
                 continue;
             }
             let pz = r / px / py;
