@@ -28,7 +28,8 @@ pub fn init() -> Option<(MpiComm, Guard)> {
     if !launched_by_mpirun() {
         return None;
     }
-    let universe = mpi::initialize()?;
+    // rayon threads run inside a rank, but only the main thread calls MPI (see `world`)
+    let (universe, _) = mpi::initialize_with_threading(mpi::Threading::Funneled)?;
     let world = universe.world();
     Some((MpiComm { world }, Guard { _universe: universe }))
 }
