@@ -8,7 +8,8 @@
 //! q = E_incident/2^62 (u64, exact and associative), so the field and the bookkeeping are
 //! bit-identical for any thread count and any split of the rays; per ray the escaped
 //! energy is its initial quanta minus its deposits, so deposited + escaped = incident
-//! exactly in quanta (the f64 sums then agree to ~1e-16).
+//! exactly in quanta (the f64 sums then agree to ~1e-16). Under MPI the rays are split
+//! over the ranks and the quanta summed over them, with the same exactness.
 
 use super::optics::Ray;
 use super::stopping::StoppingTable;
@@ -70,6 +71,10 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
     }
     let q = incident / (1u64 << 62) as f64;
     let inv_q = 1.0 / q;
+    // MPI (METHOD.md §5): each rank traces its share of the rays; the quanta are summed
+    // over the ranks below — exact integers, so the field is that of one rank
+    let comm = crate::parallel::world();
+    let rays = &rays[crate::parallel::share(rays.len(), comm.size(), comm.rank())];
     // Trace the rays in the order of their entry cells along a Morton curve: neighbouring
     // rays then walk neighbouring columns, so the density, material and accumulator lines
     // a ray loads are mostly still in cache for the next one (unsorted, each step of a
@@ -110,32 +115,45 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
             bb[a + 3] = bb[a + 3].max(p.bbox[a + 3]);
         }
     }
-    let (nx, ny) = (g.n[0], g.n[1]);
-    let mut field = vec![0.0f64; nc];
-    let dep: u64 = if bb[0] > bb[3] {
-        0
+    let mut totals = [inc, esc, steps];
+    comm.sum_u64(&mut totals);
+    let [inc, esc, steps] = totals;
+    let (dep, field) = if comm.size() > 1 {
+        let mut acc = vec![0u64; nc];
+        for p in &parts {
+            acc.par_iter_mut().zip(p.acc.par_iter()).for_each(|(x, y)| *x += *y);
+        }
+        comm.sum_u64(&mut acc);
+        (acc.iter().sum::<u64>(), acc.iter().map(|&n| n as f64 * q).collect())
     } else {
-        field
-            .par_chunks_mut(nx * ny)
-            .enumerate()
-            .map(|(k, slab)| {
-                let k = k as i64;
-                if k < bb[2] || k > bb[5] {
-                    return 0u64;
-                }
-                let mut sum = 0u64;
-                let base = k as usize * nx * ny;
-                for j in bb[1] as usize..=bb[4] as usize {
-                    for i in bb[0] as usize..=bb[3] as usize {
-                        let c = j * nx + i;
-                        let v: u64 = parts.iter().map(|p| p.acc[base + c]).sum();
-                        slab[c] = v as f64 * q;
-                        sum += v;
+        let (nx, ny) = (g.n[0], g.n[1]);
+        let mut field = vec![0.0f64; nc];
+        let dep: u64 = if bb[0] > bb[3] {
+            0
+        } else {
+            field
+                .par_chunks_mut(nx * ny)
+                .enumerate()
+                .map(|(k, slab)| {
+                    let k = k as i64;
+                    if k < bb[2] || k > bb[5] {
+                        return 0u64;
                     }
-                }
-                sum
-            })
-            .sum()
+                    let mut sum = 0u64;
+                    let base = k as usize * nx * ny;
+                    for j in bb[1] as usize..=bb[4] as usize {
+                        for i in bb[0] as usize..=bb[3] as usize {
+                            let c = j * nx + i;
+                            let v: u64 = parts.iter().map(|p| p.acc[base + c]).sum();
+                            slab[c] = v as f64 * q;
+                            sum += v;
+                        }
+                    }
+                    sum
+                })
+                .sum()
+        };
+        (dep, field)
     };
     debug_assert_eq!(dep + esc, inc);
     Ok((field, DepositSummary { deposited_j: dep as f64 * q, escaped_j: esc as f64 * q, incident_j: inc as f64 * q, steps }))
