@@ -141,3 +141,21 @@ fn tfs_to_plane_specs() {
     assert_eq!(y, PlaneSpec::Twiss { alpha: -0.25, beta: 4.0, emittance: 2e-6 });
     assert_eq!(t.centroid(), ([2.0e-4, -3.0e-4], [-1.0e-5, 2.0e-5]));
 }
+
+#[test]
+fn momentum_spread_gives_the_requested_rms_dp_over_p() {
+    // δ = Δp/p rms 1e-3 at 1 GeV/u: each ray's p from its kinetic energy, p/(m c) = √(γ² − 1)
+    let mut b = beam();
+    b.momentum_spread = 1e-3;
+    let n = 20_000;
+    let r = optics::rays(&b, n, [0.0; 3]).unwrap();
+    let ion = fpic::beam::ions::Ion::parse("U-238").unwrap();
+    let m_j = ion.mass_u * fpic::beam::ions::AMU_MEV * fpic::beam::ions::J_PER_MEV;
+    let p = |e_j: f64| { let g = 1.0 + e_j / m_j; (g * g - 1.0).sqrt() };
+    let p0 = p(ion.kinetic_j(1000.0));
+    let d: Vec<f64> = r.iter().map(|x| p(x.energy_j) / p0 - 1.0).collect();
+    let mean = d.iter().sum::<f64>() / n as f64;
+    let rms = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    assert!(mean.abs() < 2e-5, "{mean}");
+    assert!((rms / 1e-3 - 1.0).abs() < 0.01, "{rms}");
+}

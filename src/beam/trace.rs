@@ -59,9 +59,6 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
     if let Some(&m) = matter.material.iter().find(|&&m| m != VACUUM && m as usize >= matter.tables.len()) {
         return Err(format!("deposition: material index {m} has no stopping table ({} given)", matter.tables.len()));
     }
-    if rays.len() > u32::MAX as usize {
-        return Err(format!("deposition: {} rays, at most {} can be traced at once", rays.len(), u32::MAX));
-    }
     if !(fraction >= 0.0) {
         return Err(format!("deposition: fraction {fraction} must be ≥ 0"));
     }
@@ -75,149 +72,49 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
     // over the ranks below — exact integers, so the field is that of one rank
     let comm = crate::parallel::world();
     let rays = &rays[crate::parallel::share(rays.len(), comm.size(), comm.rank())];
-    // Trace the rays in the order of their entry cells along a Morton curve: neighbouring
-    // rays then walk neighbouring columns, so the density, material and accumulator lines
-    // a ray loads are mostly still in cache for the next one (unsorted, each step of a
-    // near-axial ray touches three new lines: the kernel becomes memory-bound and two
-    // threads share the bandwidth). The order changes no result: the quanta are integers.
-    let order = trace_order(g, rays);
     let nthreads = rayon::current_num_threads().max(1);
     let next = AtomicUsize::new(0);
-    let nchunks = order.len().div_ceil(CHUNK);
-    let parts: Vec<Part> = (0..nthreads)
+    let nchunks = rays.len().div_ceil(CHUNK);
+    let parts: Vec<(Vec<u64>, u64, u64, u64)> = (0..nthreads)
         .into_par_iter()
         .map(|_| {
-            let mut p = Part { acc: vec![0u64; nc], bbox: EMPTY_BOX, inc: 0, esc: 0, steps: 0 };
+            let mut acc = vec![0u64; nc];
+            let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
             loop {
                 let c = next.fetch_add(1, Ordering::Relaxed);
                 if c >= nchunks {
                     break;
                 }
-                let sl = &order[c * CHUNK..((c + 1) * CHUNK).min(order.len())];
-                match lanes {
-                    2 => trace_rays::<2>(matter, rays, sl, fraction, inv_q, &mut p),
-                    4 => trace_rays::<4>(matter, rays, sl, fraction, inv_q, &mut p),
-                    8 => trace_rays::<8>(matter, rays, sl, fraction, inv_q, &mut p),
-                    _ => trace_rays::<1>(matter, rays, sl, fraction, inv_q, &mut p),
-                }
+                let sl = &rays[c * CHUNK..((c + 1) * CHUNK).min(rays.len())];
+                let (i0, e0, s) = match lanes {
+                    2 => trace_rays::<2>(matter, sl, fraction, inv_q, &mut acc),
+                    4 => trace_rays::<4>(matter, sl, fraction, inv_q, &mut acc),
+                    8 => trace_rays::<8>(matter, sl, fraction, inv_q, &mut acc),
+                    _ => trace_rays::<1>(matter, sl, fraction, inv_q, &mut acc),
+                };
+                inc += i0;
+                esc += e0;
+                steps += s;
             }
-            p
+            (acc, inc, esc, steps)
         })
         .collect();
-    let (inc, esc, steps) = parts.iter().fold((0u64, 0u64, 0u64), |a, p| (a.0 + p.inc, a.1 + p.esc, a.2 + p.steps));
-    // One fused, parallel pass over the cells any ray touched (the union of the parts'
-    // bounding boxes; a straight ray stays in the box of its first and last cell): sum the
-    // parts' quanta and convert to joules. Integer sums: identical for any thread count.
-    let mut bb = EMPTY_BOX;
-    for p in &parts {
-        for a in 0..3 {
-            bb[a] = bb[a].min(p.bbox[a]);
-            bb[a + 3] = bb[a + 3].max(p.bbox[a + 3]);
-        }
+    let mut acc = vec![0u64; nc];
+    let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
+    for (a, i, e, s) in &parts {
+        acc.par_iter_mut().zip(a.par_iter()).for_each(|(x, y)| *x += *y);
+        inc += i;
+        esc += e;
+        steps += s;
     }
     let mut totals = [inc, esc, steps];
+    comm.sum_u64(&mut acc);
     comm.sum_u64(&mut totals);
     let [inc, esc, steps] = totals;
-    let (dep, field) = if comm.size() > 1 {
-        let mut acc = vec![0u64; nc];
-        for p in &parts {
-            acc.par_iter_mut().zip(p.acc.par_iter()).for_each(|(x, y)| *x += *y);
-        }
-        comm.sum_u64(&mut acc);
-        (acc.iter().sum::<u64>(), acc.iter().map(|&n| n as f64 * q).collect())
-    } else {
-        let (nx, ny) = (g.n[0], g.n[1]);
-        let mut field = vec![0.0f64; nc];
-        let dep: u64 = if bb[0] > bb[3] {
-            0
-        } else {
-            field
-                .par_chunks_mut(nx * ny)
-                .enumerate()
-                .map(|(k, slab)| {
-                    let k = k as i64;
-                    if k < bb[2] || k > bb[5] {
-                        return 0u64;
-                    }
-                    let mut sum = 0u64;
-                    let base = k as usize * nx * ny;
-                    for j in bb[1] as usize..=bb[4] as usize {
-                        for i in bb[0] as usize..=bb[3] as usize {
-                            let c = j * nx + i;
-                            let v: u64 = parts.iter().map(|p| p.acc[base + c]).sum();
-                            slab[c] = v as f64 * q;
-                            sum += v;
-                        }
-                    }
-                    sum
-                })
-                .sum()
-        };
-        (dep, field)
-    };
+    let dep: u64 = acc.iter().sum();
     debug_assert_eq!(dep + esc, inc);
+    let field: Vec<f64> = acc.iter().map(|&n| n as f64 * q).collect();
     Ok((field, DepositSummary { deposited_j: dep as f64 * q, escaped_j: esc as f64 * q, incident_j: inc as f64 * q, steps }))
-}
-
-/// One thread's accumulation: quanta per cell, the box of the cells it deposited in
-/// (min x, y, z, max x, y, z), and its bookkeeping.
-struct Part {
-    acc: Vec<u64>,
-    bbox: [i64; 6],
-    inc: u64,
-    esc: u64,
-    steps: u64,
-}
-
-const EMPTY_BOX: [i64; 6] = [i64::MAX, i64::MAX, i64::MAX, i64::MIN, i64::MIN, i64::MIN];
-
-/// Spread the 21 low bits of `v` to every third bit (Morton code).
-fn spread3(v: u64) -> u64 {
-    let mut x = v & 0x1f_ffff;
-    x = (x | x << 32) & 0x1f_0000_0000_ffff;
-    x = (x | x << 16) & 0x1f_0000_ff00_00ff;
-    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
-    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
-    x = (x | x << 2) & 0x1249_2492_4924_9249;
-    x
-}
-
-/// Ray indices ordered by the Morton code of their entry cell (rays that miss last), ties
-/// by index: a deterministic permutation.
-fn trace_order(g: &Grid, rays: &[Ray]) -> Vec<u32> {
-    let lo = g.origin;
-    let hi = g.max();
-    let mut keyed: Vec<(u64, u32)> = rays
-        .par_iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
-            for a in 0..3 {
-                let d = r.dir[a];
-                if d.abs() < 1e-300 {
-                    if r.start[a] < lo[a] || r.start[a] >= hi[a] {
-                        t1 = -1.0;
-                    }
-                } else {
-                    let ta = (lo[a] - r.start[a]) / d;
-                    let tb = (hi[a] - r.start[a]) / d;
-                    t0 = t0.max(ta.min(tb));
-                    t1 = t1.min(ta.max(tb));
-                }
-            }
-            if !(t1 > t0) {
-                return (u64::MAX, i as u32);
-            }
-            let mut code = 0u64;
-            for a in 0..3 {
-                let c = ((r.start[a] + t0 * r.dir[a] - lo[a]) / g.dx[a]).floor().clamp(0.0, (g.n[a] - 1) as f64) as u64;
-                code |= spread3(c) << a;
-            }
-            (code, i as u32)
-        })
-        .collect();
-    keyed.par_sort_unstable();
-    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 /// Trace the whole bunch (fraction 1).
@@ -230,8 +127,6 @@ pub fn deposit(matter: &Matter, rays: &[Ray]) -> Result<(Vec<f64>, DepositSummar
 struct Lane {
     idx: i64,
     cell: [i64; 3],
-    /// Entry cell.
-    c0: [i64; 3],
     step: [i64; 3],
     tmax: [f64; 3],
     tdel: [f64; 3],
@@ -276,7 +171,6 @@ fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
     let mut l = Lane {
         idx: 0,
         cell: [0; 3],
-        c0: [0; 3],
         step: [0; 3],
         tmax: [f64::INFINITY; 3],
         tdel: [f64::INFINITY; 3],
@@ -310,7 +204,6 @@ fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
         }
     }
     l.idx = l.cell[0] + n[0] as i64 * (l.cell[1] + n[1] as i64 * l.cell[2]);
-    l.c0 = l.cell;
     Some(l)
 }
 
@@ -373,19 +266,17 @@ const LANES: usize = 1;
 /// The default number of rays in flight per thread.
 pub const LANES_DEFAULT: usize = LANES;
 
-/// Trace the rays `idx` (into `rays`) with `L` in flight, accumulating into `part`.
-fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], idx: &[u32], fraction: f64, inv_q: f64, part: &mut Part) {
+/// Trace a slice of rays with `LANES` in flight: returns (incident, escaped quanta, steps).
+fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f64, acc: &mut [u64]) -> (u64, u64, u64) {
     let g = m.grid;
     let n = [g.n[0] as i64, g.n[1] as i64, g.n[2] as i64];
     let stride = [1, n[0], n[0] * n[1]];
     let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
-    let mut bbox = part.bbox;
-    let acc = &mut part.acc[..];
     let mut next = 0usize;
     let mut lanes: [Option<Lane>; L] = [None; L];
     let fill = |next: &mut usize| -> Option<Lane> {
-        while *next < idx.len() {
-            let r = &rays[idx[*next] as usize];
+        while *next < rays.len() {
+            let r = &rays[*next];
             *next += 1;
             if let Some(l) = start_lane(m, r, fraction, inv_q) {
                 return Some(l);
@@ -405,14 +296,6 @@ fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], idx: &[u32], fraction: f
                 if !step_lane(m, l, &stride, &n, acc) {
                     inc += l.q0;
                     esc += l.q0 - l.dep_cum;
-                    if l.dep_cum > 0 {
-                        for a in 0..3 {
-                            // the last cell may have stepped just outside the grid
-                            let c = l.cell[a].clamp(0, n[a] - 1);
-                            bbox[a] = bbox[a].min(l.c0[a]).min(c);
-                            bbox[a + 3] = bbox[a + 3].max(l.c0[a]).max(c);
-                        }
-                    }
                     *lane = fill(&mut next);
                 }
             }
@@ -421,8 +304,5 @@ fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], idx: &[u32], fraction: f
             break;
         }
     }
-    part.bbox = bbox;
-    part.inc += inc;
-    part.esc += esc;
-    part.steps += steps;
+    (inc, esc, steps)
 }
