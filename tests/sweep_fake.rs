@@ -87,6 +87,45 @@ fn spec_parses_and_expands() {
 }
 
 #[test]
+fn fixed_overrides_and_tied_paths() {
+    let text = r#"
+base = "scene.toml"
+[set]
+"target.domain.cell" = "0.8 mm"
+numerics.rays = 20000
+[[axis]]
+path = "beam.ions_per_bunch"
+values = [1e9, 1e10]
+[[axis]]
+path = "beam.x.sigma"
+also = ["beam.y.sigma"]
+values = ["1 mm", "2 mm", "3 mm"]
+[bisect]
+path = "beam.ions_per_bunch"
+low = 1e8
+high = 1e13
+"#;
+    let s = SweepSpec::from_toml_str(text, Path::new("."), "x").unwrap();
+    let cases = s.cases();
+    assert_eq!(cases.len(), 6);
+    let want = |c: &[(String, toml::Value)], p: &str| c.iter().find(|(q, _)| q == p).map(|(_, v)| v.to_string());
+    for c in cases.iter().chain(s.designs().iter()) {
+        assert_eq!(want(c, "target.domain.cell").as_deref(), Some("\"0.8 mm\""), "{c:?}");
+        assert_eq!(want(c, "numerics.rays").as_deref(), Some("20000"));
+        assert_eq!(want(c, "beam.x.sigma"), want(c, "beam.y.sigma"), "a round spot: {c:?}");
+    }
+    assert_eq!(want(&cases[4], "beam.y.sigma").as_deref(), Some("\"2 mm\""));
+    assert_eq!(s.designs().len(), 3);
+    for bad in [
+        "base = \"s\"\n[set]\na = 1\n[[axis]]\npath = \"a\"\nvalues = [1]\n",
+        "base = \"s\"\n[[axis]]\npath = \"a\"\nvalues = [1]\n[[axis]]\npath = \"b\"\nalso = [\"a\"]\nvalues = [1]\n",
+    ] {
+        let e = SweepSpec::from_toml_str(bad, Path::new("."), "x").unwrap_err();
+        assert!(e.contains("also swept") || e.contains("given twice"), "{e}");
+    }
+}
+
+#[test]
 fn bad_sweep_files_are_errors_with_all_problems() {
     let e = SweepSpec::from_toml_str(
         "base = \"s.toml\"\n[[axis]]\npath = \"a\"\nvalues = [1]\nstep = 2\n",

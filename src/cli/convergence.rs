@@ -17,6 +17,9 @@ fn quantities(out: &solver::RunOutcome) -> BTreeMap<String, f64> {
     for o in &out.observations {
         q.insert(format!("{}.{}", o.body, o.kind.as_str()), o.value);
     }
+    if let Some(m) = crate::verdict::convergence::worst_margin(out.observations.iter().map(|o| (o.value, o.limit))) {
+        q.insert(crate::verdict::convergence::WORST_MARGIN.into(), m);
+    }
     if let Some(p) = out.verdict.get("peaks").and_then(|p| p.as_object()) {
         for (k, v) in p {
             if let Some(x) = v.as_f64() {

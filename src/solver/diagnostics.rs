@@ -92,6 +92,43 @@ pub struct CriteriaTracker {
     /// Strength model per material (for Y(T, p, εp)); rebuilt by `attach`.
     #[serde(skip)]
     models: Vec<Option<crate::material::strength::StrengthModel>>,
+    /// Fatigue (only with `criteria.endurance_limit`): per body, per grid cell, the largest
+    /// principal stress and the most compressive one seen in that cell over the train (Pa),
+    /// see [`fatigue_amplitude`]. Empty until a particle of the body is seen.
+    #[serde(default)]
+    fatigue: Vec<FatigueCells>,
+    /// Ratcheting per body: (pulse, largest accumulated plastic strain at its last
+    /// observation) for every pulse observed with its dynamics simulated, in pulse order.
+    #[serde(default)]
+    ratchet: Vec<Vec<(usize, f64)>>,
+    /// Pulses in the train (the beam's `pulses.count`; 1 without a beam).
+    #[serde(default)]
+    pulse_count: usize,
+    /// Time between pulses (s).
+    #[serde(default)]
+    period: f64,
+}
+
+/// Stress extremes per grid cell of one body, for the fatigue criterion. Tracked on the
+/// fixed grid, not per particle: particles are split, merged and reordered, while a
+/// solid target moves by micrometres, so a cell follows the same material.
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+struct FatigueCells {
+    /// max over time of σ1 in the cell (Pa); starts at 0, the unloaded state before the
+    /// first pulse being a point of every cycle.
+    hi: Vec<f64>,
+    /// min over time of σ3 in the cell (Pa); starts at 0.
+    lo: Vec<f64>,
+}
+
+/// Alternating stress amplitude (Pa) of a cell whose principal stresses stayed within
+/// [`lo`, `hi`] over the train: σ_a = (max σ1 − min σ3)/2. For every direction n the normal
+/// stress σ_nn(t) lies in [σ3(t), σ1(t)], so this bounds the half-range of every normal
+/// stress component from above (a conservative multiaxial amplitude, in the spirit of the
+/// Tresca criterion); mean stress is not corrected for (no Goodman line), which is also
+/// conservative for the compressive mean stress of a heated target.
+pub fn fatigue_amplitude(hi: f64, lo: f64) -> f64 {
+    0.5 * (hi - lo)
 }
 
 /// Per-pulse peaks.
@@ -138,6 +175,10 @@ impl CriteriaTracker {
             materials: s.target.materials.iter().map(|m| m.name.clone()).collect(),
             body_material: s.target.bodies.iter().map(|b| b.material_index).collect(),
             models: s.target.materials.iter().map(crate::material::strength::StrengthModel::from_material).collect(),
+            fatigue: vec![],
+            ratchet: vec![vec![]; s.target.bodies.len()],
+            pulse_count: s.beam.as_ref().map_or(1, |b| b.pulses.count),
+            period: s.beam.as_ref().map_or(0.0, |b| b.pulses.period),
         }
     }
 
@@ -183,10 +224,29 @@ impl CriteriaTracker {
                 }
             }
         };
+        let grid = s.target.domain.grid();
+        let fatigue = c.endurance_limit.filter(|_| self.stress);
+        if fatigue.is_some() && self.fatigue.len() < nb {
+            self.fatigue.resize_with(nb, FatigueCells::default);
+        }
         for i in 0..p.len() {
             let b = p.body[i] as usize;
             let m = &mats[p.material[i] as usize];
             let t = p.temperature[i];
+            // fatigue: widen the cell's stress range, offer its amplitude
+            if let (Some(limit), Phase::Solid) = (fatigue, m.phase) {
+                if let Some([ci, cj, ck]) = grid.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
+                    let f = &mut self.fatigue[b];
+                    if f.hi.is_empty() {
+                        f.hi = vec![0.0; grid.cells()];
+                        f.lo = vec![0.0; grid.cells()];
+                    }
+                    let cell = grid.idx(ci, cj, ck);
+                    f.hi[cell] = f.hi[cell].max(d.max_principal[i]);
+                    f.lo[cell] = f.lo[cell].min(d.min_principal[i]);
+                    put(b, slot(CriterionKind::Fatigue), i, fatigue_amplitude(f.hi[cell], f.lo[cell]), limit);
+                }
+            }
             // yield
             if let (Some(st), true) = (&p.strength, self.stress) {
                 if m.phase == Phase::Solid && !m.brittle && m.yield_strength.is_some() {
@@ -238,6 +298,21 @@ impl CriteriaTracker {
                 }
             }
         }
+        if self.stress {
+            if self.ratchet.len() < nb {
+                self.ratchet.resize(nb, vec![]);
+            }
+            for (b, r) in self.ratchet.iter_mut().enumerate() {
+                let e = best[b * nk + slot(CriterionKind::Ratcheting)];
+                if e.1 == usize::MAX {
+                    continue;
+                }
+                match r.last_mut() {
+                    Some(last) if last.0 == pulse => last.1 = last.1.max(e.2),
+                    _ => r.push((pulse, e.2)),
+                }
+            }
+        }
         for b in 0..nb {
             for (k, kind) in CriterionKind::ALL.iter().enumerate() {
                 let (r, i, value, limit) = best[b * nk + k];
@@ -248,21 +323,166 @@ impl CriteriaTracker {
         }
     }
 
-    /// Observations for the verdict.
+    /// Plastic strain that the pulses of the train whose dynamics was not simulated would
+    /// add, for body `b`: their number times the increment of the last simulated pulse that
+    /// followed a simulated one (the first pulse's strain when only one is simulated). The
+    /// first pulses carry the initial plastic flow, later ones the per-cycle ratchet; the
+    /// increment of the maximum over particles bounds each particle's increment, so the
+    /// sum is an upper bound as long as the ratchet does not grow from pulse to pulse.
+    /// 0 when every pulse was simulated (or none).
+    pub fn unsimulated_plastic_strain(&self, b: usize) -> f64 {
+        let Some(r) = self.ratchet.get(b).filter(|r| !r.is_empty()) else {
+            return 0.0;
+        };
+        let missing = self.pulse_count.saturating_sub(r.len());
+        if missing == 0 {
+            return 0.0;
+        }
+        let mut inc = r[0].1;
+        for w in r.windows(2) {
+            if w[1].0 == w[0].0 + 1 {
+                inc = w[1].1 - w[0].1;
+            }
+        }
+        missing as f64 * inc.max(0.0)
+    }
+
+    /// Observations for the verdict. Ratcheting is the plastic strain accumulated over the
+    /// whole train: the simulated pulses plus [`Self::unsimulated_plastic_strain`]; it is
+    /// then placed at the end of the train (the last pulse, at the worst instant's phase).
     pub fn observations(&self) -> Vec<Observation> {
         self.worst
             .iter()
-            .map(|w| Observation {
+            .map(|w| {
+                let extra = if w.kind == CriterionKind::Ratcheting { self.unsimulated_plastic_strain(w.body) } else { 0.0 };
+                let (time, pulse) = if extra > 0.0 {
+                    let last = self.pulse_count.saturating_sub(1);
+                    (w.time + (last as f64 - w.pulse as f64) * self.period, last)
+                } else {
+                    (w.time, w.pulse)
+                };
+                (w, w.value + extra, time, pulse)
+            })
+            .map(|(w, value, time, pulse)| Observation {
                 kind: w.kind,
                 body: self.bodies[w.body].clone(),
                 material: self.materials[self.body_material[w.body]].clone(),
-                value: w.value,
+                value,
                 limit: w.limit,
                 location: w.at,
-                time_s: w.time,
-                pulse: w.pulse,
+                time_s: time,
+                pulse,
                 error_estimate: None,
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{load, SceneInput};
+
+    /// One graphite particle of the default slab with pressure `p` (no strength: σ = −pI).
+    fn one_particle(x: [f64; 3], p: f64) -> Particles {
+        Particles {
+            body: vec![0],
+            material: vec![0],
+            x: [vec![x[0]], vec![x[1]], vec![x[2]]],
+            h: [vec![1e-4], vec![1e-4], vec![1e-4]],
+            mass: vec![1e-6],
+            rho: vec![1830.0],
+            e: vec![0.0],
+            p: vec![p],
+            c: vec![2000.0],
+            u: [vec![0.0], vec![0.0], vec![0.0]],
+            temperature: vec![300.0],
+            strength: None,
+            damage: None,
+        }
+    }
+
+    fn fatigue_of(t: &CriteriaTracker) -> Option<Observation> {
+        t.observations().into_iter().find(|o| o.kind == CriterionKind::Fatigue)
+    }
+
+    #[test]
+    fn fatigue_amplitude_is_half_the_principal_stress_range_per_cell() {
+        let s = load(&SceneInput::Default, &["target.criteria.endurance_limit=\"10 MPa\"".to_string()]).unwrap();
+        let mats = s.target.materials.clone();
+        let at = [0.0, 0.0, 20e-3];
+        let mut tr = CriteriaTracker::new(&s, true);
+        // tension 5 MPa, then compression 8 MPa in the same cell: σ_a = (5 + 8)/2 MPa
+        for (time, p) in [(1e-6, -5e6), (2e-6, 8e6), (3e-6, 1e6)] {
+            let q = one_particle(at, p);
+            tr.observe(&s, &mats, &q, &derive(&q), &[0.0], time, 0);
+        }
+        let f = fatigue_of(&tr).expect("fatigue evaluated when endurance_limit is set");
+        assert_eq!(f.value, 6.5e6);
+        assert_eq!(f.limit, 10e6);
+        assert_eq!(f.time_s, 2e-6, "when the amplitude was reached");
+        // a larger tension elsewhere (another cell) alone: (9 − 0)/2 < 6.5 MPa
+        let q = one_particle([0.0, 0.0, 30e-3], -9e6);
+        tr.observe(&s, &mats, &q, &derive(&q), &[0.0], 4e-6, 1);
+        assert_eq!(fatigue_of(&tr).unwrap().value, 6.5e6);
+        // in the first cell it extends the range: (9 + 8)/2
+        let q = one_particle(at, -9e6);
+        tr.observe(&s, &mats, &q, &derive(&q), &[0.0], 5e-6, 1);
+        let f = fatigue_of(&tr).unwrap();
+        assert_eq!((f.value, f.pulse), (8.5e6, 1));
+        // pulses without dynamics (stress off) do not count
+        tr.set_stress(false);
+        let q = one_particle(at, -20e6);
+        tr.observe(&s, &mats, &q, &derive(&q), &[0.0], 6e-6, 2);
+        assert_eq!(fatigue_of(&tr).unwrap().value, 8.5e6);
+        // the state survives a checkpoint (serde) unchanged
+        let back: CriteriaTracker = serde_json::from_str(&serde_json::to_string(&tr).unwrap()).unwrap();
+        assert_eq!(back.observations(), tr.observations());
+        // no endurance limit: no fatigue criterion (a graphite slab has no ratcheting)
+        let s0 = load(&SceneInput::Default, &[]).unwrap();
+        let mut t0 = CriteriaTracker::new(&s0, true);
+        let q = one_particle(at, -5e6);
+        t0.observe(&s0, &mats, &q, &derive(&q), &[0.0], 1e-6, 0);
+        assert!(fatigue_of(&t0).is_none());
+    }
+
+    #[test]
+    fn ratcheting_adds_the_unsimulated_pulses_of_the_train() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let input = SceneInput::Files {
+            target: dir.join("targets/tungsten-dump.toml"),
+            beam: Some(dir.join("beams/u238-1gev-fast.toml")),
+        };
+        let sets = ["beam.pulses.count=10".to_string(), "beam.pulses.period=\"2 s\"".to_string()];
+        let s = load(&input, &sets).unwrap();
+        let mats = s.target.materials.clone();
+        let with_eps = |eps: f64| {
+            let mut q = one_particle([0.0, 0.0, 5e-3], 0.0);
+            q.rho = vec![19300.0];
+            q.strength = Some(crate::particles::StrengthFields { s: std::array::from_fn(|_| vec![0.0]), eps_p: vec![eps] });
+            q
+        };
+        let mut tr = CriteriaTracker::new(&s, true);
+        // pulses 0 and 1 and the last simulated, 2..8 deposition + conduction only
+        for (pulse, eps, dynamic) in [(0, 1.0e-3, true), (1, 1.2e-3, true), (5, 1.2e-3, false), (9, 1.3e-3, true)] {
+            tr.set_stress(dynamic);
+            let q = with_eps(eps);
+            tr.observe(&s, &mats, &q, &derive(&q), &[0.0], pulse as f64 * 2.0 + 1e-6, pulse);
+        }
+        // 7 unsimulated pulses × the increment 0.2e-3 of pulse 1
+        assert!((tr.unsimulated_plastic_strain(0) - 1.4e-3).abs() < 1e-15);
+        let r = tr.observations().into_iter().find(|o| o.kind == CriterionKind::Ratcheting).unwrap();
+        assert!((r.value - 2.7e-3).abs() < 1e-15, "{}", r.value);
+        assert_eq!((r.limit, r.pulse), (2e-3, 9));
+        assert!((r.time_s - (18.0 + 1e-6)).abs() < 1e-12);
+        // every pulse simulated: nothing added
+        let s1 = load(&input, &["beam.pulses.count=2".to_string()]).unwrap();
+        let mut t1 = CriteriaTracker::new(&s1, true);
+        for (pulse, eps) in [(0, 1.0e-3), (1, 1.2e-3)] {
+            let q = with_eps(eps);
+            t1.observe(&s1, &mats, &q, &derive(&q), &[0.0], pulse as f64 + 1e-6, pulse);
+        }
+        let r = t1.observations().into_iter().find(|o| o.kind == CriterionKind::Ratcheting).unwrap();
+        assert_eq!((r.value, r.pulse), (1.2e-3, 1));
     }
 }

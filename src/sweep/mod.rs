@@ -13,12 +13,16 @@
 //! mode = "grid"                    # "grid" (default): every combination of the axes, the
 //!                                  # first axis varying slowest; "list": the i-th values of
 //!                                  # all axes together (axes of equal length)
+//! [set]                            # optional: overrides of every case, as `--set` takes
+//! "target.domain.cell" = "1 mm"    # them (a dotted key, quoted, or nested tables)
 //! [[axis]]
 //! path = "beam.ions_per_bunch"     # any `--set` path
 //! values = [1e9, 3e9, 1e10]        # TOML values as `--set` takes them ("1 mm", "tungsten")
 //! [[axis]]
 //! path = "beam.x.sigma"
 //! range = { from = "0.5 mm", to = "3 mm", steps = 6, log = false }
+//! also = ["beam.y.sigma"]          # optional: more paths that take the same value (a
+//!                                  # round spot); the axis is named by `path`
 //!                                  # numbers or quantities (converted to SI numbers);
 //!                                  # log = true spaces the values geometrically
 //! [map]                            # optional: pass/fail map over two axes
@@ -83,9 +87,20 @@ pub enum Mode {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Axis {
     pub path: String,
+    /// Further paths set to the same value in every case (`also`).
+    #[serde(default)]
+    pub also: Vec<String>,
     pub values: Vec<toml::Value>,
     /// Geometric spacing (log scale on the map).
     pub log: bool,
+}
+
+impl Axis {
+    /// Append this axis's overrides for value `v`: `path`, then every `also` path.
+    fn push_value(&self, o: &mut Overrides, v: &toml::Value) {
+        o.push((self.path.clone(), v.clone()));
+        o.extend(self.also.iter().map(|p| (p.clone(), v.clone())));
+    }
 }
 
 /// The condition a bisection keeps.
@@ -137,6 +152,9 @@ pub struct MapSpec {
 pub struct SweepSpec {
     pub name: String,
     pub base: Base,
+    /// The `[set]` overrides, applied to every case before the axes' values.
+    #[serde(default)]
+    pub fixed: Overrides,
     pub mode: Mode,
     pub axes: Vec<Axis>,
     pub bisect: Option<BisectSpec>,
@@ -153,6 +171,7 @@ pub type Overrides = Vec<(String, toml::Value)>;
 struct SweepFile {
     name: Option<String>,
     base: toml::Value,
+    set: Option<toml::Table>,
     mode: Option<String>,
     #[serde(default)]
     axis: Vec<AxisFile>,
@@ -164,6 +183,8 @@ struct SweepFile {
 #[serde(deny_unknown_fields)]
 struct AxisFile {
     path: String,
+    #[serde(default)]
+    also: Vec<String>,
     values: Option<Vec<toml::Value>>,
     range: Option<RangeFile>,
     log: Option<bool>,
@@ -317,10 +338,11 @@ impl SweepSpec {
                     (vec![], false)
                 }
             };
-            if axes.iter().any(|x: &Axis| x.path == a.path) {
+            let taken = |p: &String| axes.iter().any(|x: &Axis| &x.path == p || x.also.contains(p));
+            if taken(&a.path) || a.also.iter().any(taken) || a.also.contains(&a.path) {
                 errs.push(format!("{what}: path given twice"));
             }
-            axes.push(Axis { path: a.path, values, log });
+            axes.push(Axis { path: a.path, also: a.also, values, log });
         }
         if mode == Mode::List {
             let lens: Vec<usize> = axes.iter().map(|a| a.values.len()).collect();
@@ -388,32 +410,48 @@ impl SweepSpec {
                 errs.push("map: `x` and `y` must be different axes".into());
             }
         }
+        let mut fixed = Overrides::new();
+        if let Some(t) = f.set {
+            flatten_set("", t, &mut fixed);
+        }
+        for (p, _) in &fixed {
+            if axes.iter().any(|a| &a.path == p || a.also.contains(p)) || bisect.as_ref().is_some_and(|b| &b.path == p) {
+                errs.push(format!("set: `{p}` is also swept; give it in one place"));
+            }
+        }
         if axes.is_empty() && bisect.is_none() {
             errs.push("a sweep needs at least one [[axis]] or a [bisect] table".into());
         }
         if !errs.is_empty() {
             return Err(errs.join("\n"));
         }
-        Ok(SweepSpec { name: f.name.unwrap_or_else(|| default_name.to_string()), base, mode, axes, bisect, map: f.map })
+        Ok(SweepSpec { name: f.name.unwrap_or_else(|| default_name.to_string()), base, fixed, mode, axes, bisect, map: f.map })
     }
 
+    /// Every combination of `axes`, each after the fixed overrides.
     fn combos(&self, axes: &[&Axis]) -> Vec<Overrides> {
         if axes.is_empty() {
-            return vec![vec![]];
+            return vec![self.fixed.clone()];
         }
         match self.mode {
             Mode::List => (0..axes[0].values.len())
-                .map(|i| axes.iter().map(|a| (a.path.clone(), a.values[i].clone())).collect())
+                .map(|i| {
+                    let mut o = self.fixed.clone();
+                    for a in axes {
+                        a.push_value(&mut o, &a.values[i]);
+                    }
+                    o
+                })
                 .collect(),
             Mode::Grid => {
-                let mut out: Vec<Overrides> = vec![vec![]];
+                let mut out: Vec<Overrides> = vec![self.fixed.clone()];
                 for a in axes {
                     out = out
                         .into_iter()
                         .flat_map(|o| {
                             a.values.iter().map(move |v| {
                                 let mut o = o.clone();
-                                o.push((a.path.clone(), v.clone()));
+                                a.push_value(&mut o, v);
                                 o
                             })
                         })
@@ -438,6 +476,17 @@ impl SweepSpec {
         let others: Vec<&Axis> = self.axes.iter().filter(|a| a.path != b.path).collect();
         let mut seen = std::collections::BTreeSet::new();
         self.combos(&others).into_iter().filter(|o| seen.insert(canonical(o))).collect()
+    }
+}
+
+/// The leaves of a `[set]` table as (dotted path, value): `a.b = 1` and `"a.b" = 1` alike.
+fn flatten_set(prefix: &str, t: toml::Table, out: &mut Overrides) {
+    for (k, v) in t {
+        let path = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
+        match v {
+            toml::Value::Table(t) => flatten_set(&path, t, out),
+            v => out.push((path, v)),
+        }
     }
 }
 

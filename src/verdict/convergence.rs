@@ -283,11 +283,27 @@ fn analyse(name: &str, h: &[f64], f: &[f64]) -> QuantityConvergence {
     }
     q.safety_factor = if q.asymptotic { FS_ASYMPTOTIC } else { FS_OTHER };
     q.error_estimates = q.errors.iter().map(|e| e * q.safety_factor).collect();
-    let denom = q.extrapolated.unwrap_or(fin).abs();
+    let denom = if is_margin(name) { 1.0 } else { q.extrapolated.unwrap_or(fin).abs() };
     q.relative_error_estimates =
         q.error_estimates.iter().map(|e| if denom > 0.0 { Some(e / denom) } else { None }).collect();
     q.note = notes.join("; ");
     q
+}
+
+/// Name of the worst margin over all criteria, min over criteria of 1 − value/limit, that
+/// `fpic run --convergence` studies besides the criterion values and peaks.
+pub const WORST_MARGIN: &str = "margin.worst";
+
+/// Margins ("margin.…") are fractions of their limit already: their "relative" error is the
+/// absolute error of the margin (a margin of 0.30 ± 0.02 has relative error 0.02), which
+/// stays meaningful where the margin itself is near zero.
+pub fn is_margin(name: &str) -> bool {
+    name.starts_with("margin.")
+}
+
+/// The worst margin of a set of (value, limit) pairs: min of 1 − value/limit; None for none.
+pub fn worst_margin(pairs: impl IntoIterator<Item = (f64, f64)>) -> Option<f64> {
+    pairs.into_iter().map(|(v, l)| 1.0 - v / l).fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.min(x))))
 }
 
 /// Least-squares fit of ln t = ln a − q ln h (levels with t > 0).
@@ -389,11 +405,12 @@ fn predict(te: f64, h: &[f64], qs: &mut [QuantityConvergence], cost: Option<&Cos
         };
         let pe = p.min(P_MAX);
         let c = (q.values[n - 1] - f0) / h[n - 1].powf(pe);
-        if f0 == 0.0 {
+        let scale = if is_margin(&q.name) { 1.0 } else { f0.abs() };
+        if scale == 0.0 {
             notes.push(format!("`{}`: extrapolated value is zero, relative error undefined", q.name));
             continue;
         }
-        let hq = if c == 0.0 { f64::INFINITY } else { (te * f0.abs() / (q.safety_factor * c.abs())).powf(1.0 / pe) };
+        let hq = if c == 0.0 { f64::INFINITY } else { (te * scale / (q.safety_factor * c.abs())).powf(1.0 / pe) };
         q.target_h_m = Some(hq).filter(|v| v.is_finite());
         if hq < h_need {
             h_need = hq;
@@ -423,6 +440,9 @@ fn predict(te: f64, h: &[f64], qs: &mut [QuantityConvergence], cost: Option<&Cos
 /// its name ("slab.yield") and every peak ("peaks.temperature_K", …).
 pub fn quantities_of(doc: &super::VerdictDoc) -> BTreeMap<String, f64> {
     let mut q: BTreeMap<String, f64> = doc.criteria.iter().map(|c| (c.name.clone(), c.value)).collect();
+    if let Some(m) = worst_margin(doc.criteria.iter().map(|c| (c.value, c.limit))) {
+        q.insert(WORST_MARGIN.into(), m);
+    }
     if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(&doc.peaks) {
         for (k, v) in m {
             if let Some(x) = v.as_f64() {
@@ -475,15 +495,21 @@ pub fn study_from_docs(docs: &[super::VerdictDoc], target_error: Option<f64>) ->
     convergence_study(&levels, target_error)
 }
 
-/// Plot of the relative error estimate of every quantity against run time (log–log), with
-/// the target error and the predicted point; PNG + PDF (or SVG by extension).
+/// Plot of the relative error estimate of every quantity (the absolute error for margins,
+/// see [`is_margin`]) against run time (log–log), with the target error and the predicted
+/// point; PNG + PDF (or SVG by extension).
 pub fn write_convergence_plot(report: &ConvergenceReport, png: &Path, pdf_or_svg: &Path) -> Result<(), String> {
     use super::plot::{draw_loglog, svg_figure, write_outputs, Series};
     let mut series: Vec<Series> = report
         .quantities
         .iter()
         .map(|q| Series {
-            label: format!("{}{}", q.name, q.observed_order.map(|p| format!(" (p = {p:.2})")).unwrap_or_default()),
+            label: format!(
+                "{}{}{}",
+                q.name,
+                if is_margin(&q.name) { " (absolute)" } else { "" },
+                q.observed_order.map(|p| format!(" (p = {p:.2})")).unwrap_or_default()
+            ),
             points: report
                 .levels
                 .iter()
@@ -589,6 +615,26 @@ mod tests {
         assert_eq!(t.met_by_level, None);
         let r = study(&[1.0, 0.5, 0.25], |h| 100.0 * (1.0 + h * h), Some(0.1));
         assert_eq!(r.target.unwrap().met_by_level, Some(2));
+    }
+
+    #[test]
+    fn margins_carry_absolute_errors() {
+        // margin m(h) = 0.01 + 0.4 h²: near zero, so its relative error would be huge; the
+        // margin's error is quoted in units of the limit.
+        let levels: Vec<_> = [1.0, 0.5, 0.25]
+            .iter()
+            .map(|&h| (h, 1.0 / (h * h * h), BTreeMap::from([(WORST_MARGIN.to_string(), 0.01 + 0.4 * h * h)])))
+            .collect();
+        let r = convergence_study(&levels, Some(0.02)).unwrap();
+        let q = r.quantity(WORST_MARGIN).unwrap();
+        assert!((q.observed_order.unwrap() - 2.0).abs() < 1e-9);
+        let e = q.errors[2];
+        assert!((e - 0.4 * 0.0625).abs() < 1e-12);
+        assert_eq!(q.relative_error_estimates[2], Some(q.error_estimates[2]));
+        // 1.25 · 0.4 h² ≤ 0.02 → h = 0.2
+        assert!((q.target_h_m.unwrap() - 0.2).abs() < 1e-9, "{:?}", q.target_h_m);
+        assert_eq!(worst_margin([(1.0, 4.0), (3.0, 4.0), (1.0, 2.0)]), Some(0.25));
+        assert_eq!(worst_margin(std::iter::empty()), None);
     }
 
     #[test]
