@@ -21,6 +21,11 @@ fn convergence_run_estimates_errors() {
     let est: Vec<f64> = t["error_estimates"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
     assert_eq!(est.len(), 3);
     assert!(est[0] > est[1] && est[1] > est[2], "error estimates of the peak temperature fall with resolution: {est:?}");
+    // the worst margin (here the 2500 K cap) too, in units of its limit
+    let m = q.iter().find(|x| x["name"] == "margin.worst").expect("worst margin studied");
+    let em: Vec<f64> = m["error_estimates"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!(em[0] > em[1] && em[1] > em[2], "error estimates of the worst margin fall with resolution: {em:?}");
+    assert_eq!(m["relative_error_estimates"][2].as_f64(), Some(em[2]), "a margin's error is absolute");
     assert!(d.join("convergence.png").exists() && d.join("convergence.pdf").exists());
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("verdict.json")).unwrap()).unwrap();
     for c in v["criteria"].as_array().unwrap() {

@@ -358,3 +358,25 @@ y = "beam.x.sigma"
     assert!(csv.lines().nth(3).unwrap().contains(",copper,2 mm,elastic,"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Every shipped sweep file parses and every case of it loads as a scene (run from the
+/// crate root, as the README's commands are).
+#[test]
+fn shipped_sweeps_load() {
+    let mut n = 0;
+    for e in std::fs::read_dir("targets").unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(name.starts_with("sweep-") && name.ends_with(".toml")) {
+            continue;
+        }
+        // a relative path, as `fpic sweep targets/…` gets it (cargo runs tests in the root)
+        let rel = Path::new("targets").join(&name);
+        let s = SweepSpec::from_file(&rel).unwrap_or_else(|e| panic!("{name}: {e}"));
+        for o in s.cases().iter().chain(s.designs().iter()) {
+            fpic::cli::sweep::load_case(&s.base, Path::new("targets"), o).unwrap_or_else(|e| panic!("{name} {o:?}: {e}"));
+        }
+        n += 1;
+    }
+    assert!(n >= 2, "sweep files found: {n}");
+}

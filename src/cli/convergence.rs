@@ -88,13 +88,13 @@ pub fn main(a: &RunArgs, s: &Scene, out_dir: &Path, opts: &RunOptions) -> i32 {
         }
     };
     let mut out = last.unwrap();
-    // error estimates of the finest level into the criteria
+    // error estimates of the finest level into the criteria; a criterion the study could
+    // not follow (missing at some resolution) has no usable estimate: NaN, inconclusive
     let mut obs = out.observations.clone();
     for o in obs.iter_mut() {
         let name = format!("{}.{}", o.body, o.kind.as_str());
-        if let Some(q) = report.quantities.iter().find(|q| q.name == name) {
-            o.error_estimate = q.error_estimates.last().copied();
-        }
+        let q = report.quantities.iter().find(|q| q.name == name);
+        o.error_estimate = Some(q.and_then(|q| q.error_estimates.last().copied()).unwrap_or(f64::NAN));
     }
     let v = crate::verdict::evaluate(&obs);
     if let Some(m) = out.verdict.as_object_mut() {

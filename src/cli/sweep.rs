@@ -25,11 +25,13 @@ pub struct SweepArgs {
     pub merge: Vec<PathBuf>,
 }
 
-/// Load the base scene with overrides.
+/// Load the base scene with overrides. A base file path is already resolved against the
+/// sweep file's folder ([`crate::sweep::SweepSpec::from_file`]); `sweep_dir` resolves the
+/// paths inside an inline base.
 pub fn load_case(base: &crate::sweep::Base, sweep_dir: &Path, overrides: &[(String, toml::Value)]) -> Result<Scene, String> {
     let sets: Vec<String> = overrides.iter().map(|(k, v)| format!("{k}={v}")).collect();
     let input = match base {
-        crate::sweep::Base::Path(p) => SceneInput::Scene(if p.is_absolute() { p.clone() } else { sweep_dir.join(p) }),
+        crate::sweep::Base::Path(p) => SceneInput::Scene(p.clone()),
         crate::sweep::Base::Inline(t) => SceneInput::Text { name: "sweep base".into(), text: toml::to_string(t).map_err(|e| e.to_string())?, dir: sweep_dir.to_path_buf() },
     };
     crate::scene::load(&input, &sets).map_err(|d| crate::scene::format_diags(&d).trim_end().to_string())
