@@ -43,7 +43,9 @@ impl MapAxis {
             values.push((t, c));
         }
         let si = !categorical && a.values.iter().any(|v| v.is_str());
-        MapAxis { label: a.path.clone(), log, categorical, si, values }
+        // tied paths (`also`) share the label: "beam.x.sigma = beam.y.sigma"
+        let label = std::iter::once(&a.path).chain(&a.also).cloned().collect::<Vec<_>>().join(" = ");
+        MapAxis { label, log, categorical, si, values }
     }
     fn coord_of(&self, v: &toml::Value) -> Option<f64> {
         let t = value_text(v);
