@@ -32,6 +32,27 @@ fn quantities(out: &solver::RunOutcome) -> BTreeMap<String, f64> {
     q
 }
 
+/// Cell sizes near `h` whose cell counts per axis have the parity of `parity` (the scene's
+/// grid). The domain centre, where a beam axis usually lies, then stays on a cell face
+/// (even count) or a cell centre (odd) at every level: grids that alternate would sample
+/// a peak on the axis differently and make the study oscillate (seen with 1, 0.7, 0.5 mm
+/// on the default slab: 16, 23, 32 cells across, peak temperature 2758, 3432, 3316 K).
+fn same_parity_cells(d: &crate::scene::Domain, parity: [usize; 3], h: f64) -> [f64; 3] {
+    std::array::from_fn(|a| {
+        let len = d.max[a] - d.min[a];
+        let x = len / h;
+        let want = parity[a] % 2;
+        let lo = (x.floor() as usize).max(1);
+        let cands = [lo.saturating_sub(1), lo, lo + 1, lo + 2];
+        let n = cands
+            .into_iter()
+            .filter(|&n| n >= 1 && n % 2 == want)
+            .min_by(|&p, &q| (p as f64 - x).abs().total_cmp(&(q as f64 - x).abs()))
+            .unwrap_or(lo);
+        len / n as f64
+    })
+}
+
 pub fn main(a: &RunArgs, s: &Scene, out_dir: &Path, opts: &RunOptions) -> i32 {
     let h0 = s.target.domain.cell.iter().cloned().fold(f64::INFINITY, f64::min);
     let hs: Vec<f64> = match &a.levels {
@@ -66,9 +87,11 @@ pub fn main(a: &RunArgs, s: &Scene, out_dir: &Path, opts: &RunOptions) -> i32 {
     };
     let mut levels = vec![];
     let mut last = None;
-    for (i, &h) in hs.iter().enumerate() {
+    let parity = s.target.domain.counts();
+    for (i, &h_asked) in hs.iter().enumerate() {
         let mut sc = s.clone();
-        sc.target.domain.cell = [h; 3];
+        sc.target.domain.cell = same_parity_cells(&s.target.domain, parity, h_asked);
+        let h = sc.target.domain.grid().dx[0];
         eprintln!("fpic: convergence level {}/{}: cell {:.4} mm", i + 1, hs.len(), h * 1e3);
         let out = match solver::run(&sc, opts) {
             Ok(o) => o,
@@ -129,7 +152,7 @@ pub fn main(a: &RunArgs, s: &Scene, out_dir: &Path, opts: &RunOptions) -> i32 {
     }
     if let Some(t) = &report.target {
         match (t.met_by_level, t.h_m, t.runtime_s) {
-            (Some(l), _, _) => println!("  target error {:.2}%: met at level {} (cell {:.4} mm)", t.target_error * 100.0, l + 1, hs[l] * 1e3),
+            (Some(l), _, _) => println!("  target error {:.2}%: met at level {} (cell {:.4} mm)", t.target_error * 100.0, l + 1, report.levels[l].h_m * 1e3),
             (None, Some(h), Some(rt)) => println!(
                 "  target error {:.2}%: needs a cell of about {:.4} mm, about {:.0} s of run time ({}){}",
                 t.target_error * 100.0,
@@ -142,4 +165,30 @@ pub fn main(a: &RunArgs, s: &Scene, out_dir: &Path, opts: &RunOptions) -> i32 {
         }
     }
     super::run::fail_code(v.level.as_str(), a.fail_on.as_deref())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn levels_keep_the_parity_of_the_cell_counts() {
+        let s = crate::scene::load(&crate::scene::SceneInput::Default, &[]).unwrap();
+        let d = &s.target.domain;
+        // 16 × 16 × 42 mm at 0.4 mm: 40 × 40 × 105 cells
+        let parity = d.counts();
+        assert_eq!(parity, [40, 40, 105]);
+        let n = |h: f64| {
+            let mut d2 = d.clone();
+            d2.cell = same_parity_cells(d, parity, h);
+            d2.counts()
+        };
+        // 0.7 mm would give 23 (odd) across: 22 instead; 60 along z is even: 59 or 61
+        let c = n(0.7e-3);
+        assert_eq!([c[0], c[1]], [22, 22]);
+        assert!(c[2] == 59 || c[2] == 61, "{c:?}");
+        assert_eq!(n(0.566e-3), [28, 28, 75]);
+        assert_eq!(n(0.4e-3), parity);
+        assert_eq!(n(1.0), [2, 2, 1]);
+    }
 }
