@@ -622,7 +622,8 @@ pub struct PulseSummary {
     /// Accumulated equivalent plastic strain at the end of the pulse (-).
     pub plastic_strain: f64,
     pub max_porosity: f64,
-    /// Simulated time of this pulse's dynamic and thermal phases (s).
+    /// Wall-clock time the pulse's dynamic phase took to compute (s; 0 for pulses taken
+    /// from the steady-state extrapolation): the "time the phase took" of issue 7.
     pub phase_time_s: f64,
 }
 
