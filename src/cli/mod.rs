@@ -112,12 +112,13 @@ pub fn main() -> i32 {
             return code;
         }
     };
-    // under mpirun (feature `mpi`): `run` is distributed, `check` prints on rank 0
+    // under mpirun (feature `mpi`): `run` is distributed, `check` prints on rank 0, `sweep`
+    // spreads its cases over the ranks
     let _mpi = crate::parallel::start();
     let comm = crate::parallel::world();
-    if comm.size() > 1 && !matches!(cli.cmd, Cmd::Run(_) | Cmd::Check(_)) {
+    if comm.size() > 1 && !matches!(cli.cmd, Cmd::Run(_) | Cmd::Check(_) | Cmd::Sweep(_)) {
         if comm.is_root() {
-            eprintln!("error: only `fpic run` and `fpic check` run under mpirun; start the other commands without it");
+            eprintln!("error: only `fpic run`, `fpic check` and `fpic sweep` run under mpirun; start the other commands without it");
         }
         return EXIT_INPUT;
     }

@@ -60,6 +60,10 @@ impl Comm for MpiComm {
             at = at.saturating_add(c);
         }
         let total: usize = lens.iter().map(|&l| l as usize).sum();
+        // every rank knows the total: MPI rejects the empty buffer of an all-empty gather
+        if total == 0 {
+            return vec![Vec::new(); p];
+        }
         let mut buf = vec![0u8; total];
         {
             let mut part = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
@@ -78,7 +82,9 @@ impl Comm for MpiComm {
         let mut n = data.len() as u64;
         r.broadcast_into(&mut n);
         data.resize(n as usize, 0);
-        r.broadcast_into(&mut data[..]);
+        if n > 0 {
+            r.broadcast_into(&mut data[..]);
+        }
     }
     fn sum_u64(&self, v: &mut [u64]) {
         if self.size() == 1 || v.is_empty() {
