@@ -8,13 +8,20 @@ use crate::hydro::stage::{DeviatorUpdate, HydroParams, HydroStage};
 use crate::material::damage::kanel_1996::{self, Kanel};
 use crate::material::eos::EosModel;
 use crate::material::strength::StrengthModel;
-use crate::material::CaloricCurve;
 use crate::scene::{Scene, ThermalBoundary};
 
 /// Strength models per material, as the hydro's deviator hook. A material without a
 /// model (liquid, gas) carries no deviator.
-struct StrengthHook {
+pub struct StrengthHook {
     models: Vec<Option<StrengthModel>>,
+}
+
+impl StrengthHook {
+    /// The hook of `materials` (by material index); an error names a strength spec that
+    /// cannot be resolved.
+    pub fn new(materials: &[crate::material::Material]) -> Result<StrengthHook, String> {
+        Ok(StrengthHook { models: materials.iter().map(StrengthModel::try_from_material).collect::<Result<Vec<_>, _>>()? })
+    }
 }
 
 impl DeviatorUpdate for StrengthHook {
@@ -37,8 +44,7 @@ pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>
     let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
     let mut h = HydroStage::new(&s.target.domain.grid(), &s.target.materials, params)?;
     if plan.strength {
-        let models = s.target.materials.iter().map(StrengthModel::try_from_material).collect::<Result<Vec<_>, _>>()?;
-        h = h.with_deviator(Box::new(StrengthHook { models }));
+        h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));
     }
     Ok(Box::new(h))
 }
@@ -49,10 +55,17 @@ pub struct DamageStage {
     models: Vec<Option<Kanel>>,
 }
 
+impl DamageStage {
+    /// The damage stage of `materials` (by material index; a material without a Kanel
+    /// spec takes no damage).
+    pub fn new(materials: &[crate::material::Material]) -> Result<DamageStage, String> {
+        Ok(DamageStage { models: materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()? })
+    }
+}
+
 /// The damage stage of a scene.
 pub fn damage(s: &Scene) -> Result<Box<dyn Stage>, String> {
-    let models = s.target.materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()?;
-    Ok(Box::new(DamageStage { models }))
+    Ok(Box::new(DamageStage::new(&s.target.materials)?))
 }
 
 impl Stage for DamageStage {
@@ -74,6 +87,11 @@ impl Stage for DamageStage {
         let Some(dm) = p.damage.as_mut() else { return Ok(()) };
         for i in 0..n {
             let Some(k) = &self.models[p.material[i] as usize] else { continue };
+            // the flag follows the pore volume, which the remap averages by mass: a
+            // particle merged from fractured and intact pieces is fractured only when its
+            // mean porosity is critical (the remap's max-merge of the flag would spread
+            // fracture by one cell per step)
+            dm.fractured[i] = (dm.vp[i] >= k.spec.vp_crit * (1.0 - 1e-9)) as u8;
             let mut s6 = match &p.strength {
                 Some(sf) => [sf.s[0][i], sf.s[1][i], sf.s[2][i], sf.s[3][i], sf.s[4][i], sf.s[5][i]],
                 None => [0.0; 6],
@@ -106,7 +124,11 @@ impl Stage for DamageStage {
 /// Heat conduction on the grid (implicit ADI) with the energy exchange to the particles.
 pub struct ThermalStage {
     cond: crate::thermal::adi::Conduction,
-    curves: Vec<CaloricCurve>,
+    /// Thermal properties per material: the particles get ρV ∫Cp dT over the cell's
+    /// temperature change, the heat content the conduction conserves, so no energy is lost
+    /// between grid and particles (a tabulated caloric curve would differ by its
+    /// tabulation error, ~1e-6 of the energy moved).
+    props: Vec<crate::thermal::ThermalProps>,
 }
 
 impl ThermalStage {
@@ -119,7 +141,7 @@ impl ThermalStage {
             ThermalBoundary::Radiative { emissivity, ambient } => BoundaryCondition::Radiative { emissivity: *emissivity, t_inf: *ambient },
         };
         let cond = crate::thermal::adi::Conduction::new(&s.target.domain.grid(), ThermalParams::uniform(bc))?;
-        Ok(ThermalStage { cond, curves: s.target.materials.iter().map(CaloricCurve::new).collect() })
+        Ok(ThermalStage { cond, props: crate::thermal::ThermalProps::all(&s.target.materials)? })
     }
 
     /// Conduct for `duration` in `steps` implicit steps growing geometrically (ratio 1.5),
@@ -160,15 +182,15 @@ impl Stage for ThermalStage {
         let t_old = transfer::cell_average(&g, &st.particles, &st.particles.temperature, &cm.mass);
         let mut t_new = t_old.clone();
         let info = self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt).map_err(StageError::Fatal)?;
-        // energy change per cell from the caloric curve of its material
+        // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de: Vec<f64> = (0..g.cells())
             .map(|c| {
                 let m = cm.material[c];
                 if m == transfer::VACUUM {
                     0.0
                 } else {
-                    let cu = &self.curves[m as usize];
-                    cm.mass[c] * (cu.energy(t_new[c]) - cu.energy(t_old[c]))
+                    let cp = &self.props[m as usize].cp;
+                    cm.mass[c] * (cp.integral(t_new[c]) - cp.integral(t_old[c]))
                 }
             })
             .collect();
@@ -183,5 +205,102 @@ impl Stage for ThermalStage {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod thermal_stage_tests {
+    use super::*;
+    use crate::material::CaloricCurve;
+    use crate::grid::Grid;
+    use crate::material::library;
+    use crate::particles::Particles;
+    use crate::thermal::adi::{BoundaryCondition, Conduction, ThermalParams};
+
+    /// 5³ graphite particles of one cell size, offset so that each straddles 8 cells of a
+    /// 6³ grid; the two x-first layers at 1500 K if `hot`, the rest at 500 K.
+    fn state(hot: bool) -> State {
+        let g = Grid::new([0.0; 3], [1e-3; 3], [6, 6, 6]);
+        let m = library::graphite();
+        let cu = CaloricCurve::new(&m);
+        let mut p = Particles::default();
+        for k in 0..5 {
+            for j in 0..5 {
+                for i in 0..5 {
+                    let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
+                    p.body.push(0);
+                    p.material.push(0);
+                    for a in 0..3 {
+                        p.x[a].push(x[a]);
+                        p.h[a].push(1e-3);
+                        p.u[a].push(0.0);
+                    }
+                    p.mass.push(m.density * 1e-9);
+                    p.rho.push(m.density);
+                    let t = if hot && i < 2 { 1500.0 } else { 500.0 };
+                    p.temperature.push(t);
+                    p.e.push(cu.energy(t));
+                    p.p.push(0.0);
+                    p.c.push(0.0);
+                }
+            }
+        }
+        State {
+            grid: g,
+            materials: vec![m],
+            particles: p,
+            time: 0.0,
+            step: 0,
+            pulse: 0,
+            deposited_energy: 0.0,
+            escaped_energy: 0.0,
+            deposited_per_cell: None,
+            boundary_energy_loss: 0.0,
+        }
+    }
+
+    fn stage(st: &State) -> ThermalStage {
+        let mut p = ThermalParams::uniform(BoundaryCondition::Insulated);
+        p.picard_tol = 1e-9;
+        ThermalStage { cond: Conduction::new(&st.grid, p).unwrap(), props: crate::thermal::ThermalProps::all(&st.materials).unwrap() }
+    }
+
+    fn energy(st: &State) -> f64 {
+        let p = &st.particles;
+        (0..p.len()).map(|i| p.mass[i] * p.e[i]).sum()
+    }
+
+    /// A uniform field in an insulated body: conduction is a no-op, and the particles'
+    /// energy is unchanged to round-off.
+    #[test]
+    fn no_op_conduction_keeps_particle_energy() {
+        let mut st = state(false);
+        let e0 = energy(&st);
+        let mut th = stage(&st);
+        th.run(&mut st, 0.5).unwrap();
+        let e1 = energy(&st);
+        assert!((e1 - e0).abs() <= 1e-13 * e0, "{e0} → {e1}");
+        assert_eq!(st.boundary_energy_loss, 0.0);
+        assert!(st.particles.temperature.iter().all(|&t| (t - 500.0).abs() < 1e-9));
+    }
+
+    /// A hot layer conducting into the rest of an insulated body: the energy the grid
+    /// moves goes back to the particles without loss (Σ m e conserved to the Picard
+    /// tolerance, 1e-9 K here), and heat did flow.
+    #[test]
+    fn conduction_moves_energy_between_particles_without_loss() {
+        let mut st = state(true);
+        let e0 = energy(&st);
+        let hot0: f64 = (0..st.particles.len()).filter(|&i| st.particles.x[0][i] < 2.5e-3).map(|i| st.particles.mass[i] * st.particles.e[i]).sum();
+        let mut th = stage(&st);
+        for _ in 0..4 {
+            th.run(&mut st, 2e-3).unwrap();
+        }
+        let e1 = energy(&st);
+        let hot1: f64 = (0..st.particles.len()).filter(|&i| st.particles.x[0][i] < 2.5e-3).map(|i| st.particles.mass[i] * st.particles.e[i]).sum();
+        let moved = hot0 - hot1;
+        eprintln!("particle energy {e0:.9e} → {e1:.9e} J (rel {:.2e}); moved out of the hot layers {moved:.4e} J", (e1 - e0) / e0);
+        assert!(moved > 1e-3 * hot0, "heat flowed: {moved}");
+        assert!((e1 - e0).abs() <= 1e-9 * moved, "lost {} J of {moved} J moved", e0 - e1);
     }
 }
