@@ -3,7 +3,7 @@
 use super::*;
 use crate::material::eos::{self, EosModel, FloorCounts, Floors};
 use crate::material::Material;
-use crate::particles::split_merge::{apply_walls, remap, remap_scatter, CellAcc, FastRemap, RemapScratch, RemapStats};
+use crate::particles::split_merge::{apply_walls, remap, remap_scatter, FastRemap, RemapScratch, RemapStats, RemapWindow};
 use crate::solver::stage::{DtLimit, FieldId, Stage, StageError, State};
 
 /// Numerical parameters of the hydro scheme (`[numerics]`).
@@ -86,8 +86,7 @@ pub struct HydroStage {
     nodes: Nodes,
     q: Vec<f64>,
     scratch: RemapScratch,
-    acc: CellAcc,
-    reach: Vec<[i16; 6]>,
+    window: RemapWindow,
     /// Wall-clock seconds spent in: remap, EOS, scatter mass/momentum, scatter force,
     /// node update, main step (cumulative; for profiling).
     pub timings: [f64; 6],
@@ -123,8 +122,7 @@ impl HydroStage {
             nodes: Nodes::new(grid),
             q: Vec::new(),
             scratch: RemapScratch::default(),
-            acc: CellAcc::default(),
-            reach: Vec::new(),
+            window: RemapWindow::default(),
             fallbacks: 0,
             timings: [0.0; 6],
             hook: None,
@@ -142,11 +140,13 @@ impl HydroStage {
     pub fn prepare(&mut self, grid: &Grid, parts: &mut Particles) -> StepInfo {
         let t0 = std::time::Instant::now();
         apply_walls(grid, parts);
-        let st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.reach, &mut self.acc) {
+        let st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.window) {
             FastRemap::Done(st) => st,
             FastRemap::Fallback => {
                 self.fallbacks += 1;
-                remap(grid, parts, &mut self.scratch)
+                let st = remap(grid, parts, &mut self.scratch);
+                self.scratch.release();
+                st
             }
         };
         let t1 = std::time::Instant::now();
@@ -246,7 +246,7 @@ impl HydroStage {
     /// Memory held by the stage and the particles, per cell (bytes).
     pub fn bytes_per_cell(&self, grid: &Grid, parts: &Particles) -> f64 {
         let pc = |p: &Particles| p.mass.capacity() * 8 * 15 + p.body.capacity() * 2 * 2;
-        let pb = pc(parts) + self.acc.bytes() + self.reach.capacity() * 12;
+        let pb = pc(parts) + self.window.bytes();
         let sb = self.scratch_bytes() + self.q.capacity() * 8;
         (pb + sb + self.nodes.bytes()) as f64 / grid.cells() as f64
     }

@@ -464,6 +464,12 @@ mod tests {
 }
 
 impl RemapScratch {
+    /// Free the sort buffers (only `cell_start` is kept): the reference remap runs rarely
+    /// (first step, fallbacks), so they are not worth holding between steps.
+    pub fn release(&mut self) {
+        let cs = std::mem::take(&mut self.cell_start);
+        *self = RemapScratch { cell_start: cs, ..Default::default() };
+    }
     /// Bytes held by the buffers.
     pub fn bytes(&self) -> usize {
         self.cell.capacity() * 4 + self.perm.capacity() * 4 + self.count.capacity() * 4 + self.cell_start.capacity() * 4 + self.f64buf.capacity() * 8 + self.u16buf.capacity() * 2 + self.u8buf.capacity()
@@ -491,9 +497,6 @@ impl<T: Copy> Ptr<T> {
         self.0.wrapping_add(i)
     }
 }
-
-/// Largest number of distinct (body, material) groups in one cell for the fast path.
-const MAXG: usize = 8;
 
 /// Intervals of a source box on one axis that fall into destination cell `dest`:
 /// up to 3 (lo, hi, shift) in unwrapped coordinates plus the periodic shift to add.
@@ -564,10 +567,10 @@ fn cell_range(lo: f64, hi: f64, o: f64, d: f64) -> (i64, i64) {
 
 /// Does dest cell index `dest` (0..n) receive a piece of range [c0, c1]?
 #[inline]
-fn range_hits(c0: i16, c1: i16, dest: usize, n: usize, periodic: bool) -> bool {
-    let d = dest as i16;
+fn range_hits(c0: i64, c1: i64, dest: usize, n: usize, periodic: bool) -> bool {
+    let d = dest as i64;
     if periodic {
-        let n = n as i16;
+        let n = n as i64;
         (c0..=c1).any(|c| c.rem_euclid(n) == d)
     } else {
         c0 <= d && d <= c1
@@ -617,12 +620,12 @@ fn neighbours(i: usize, n: usize, periodic: bool) -> ([usize; 3], usize) {
     (out, k)
 }
 
-/// Gather the groups of destination cell (i, j, k). Returns the number of groups, or None
-/// if more than MAXG.
-fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], reach: &[[i16; 6]], ijk: [usize; 3], acc: &mut [Acc; MAXG]) -> Option<usize> {
+/// Gather the groups of destination cell (i, j, k) into `acc` (cleared first), in the order
+/// of their first piece.
+fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], ijk: [usize; 3], acc: &mut Vec<Acc>) {
     let per = [g.boundary[0] == Boundary::Periodic, g.boundary[1] == Boundary::Periodic, g.boundary[2] == Boundary::Periodic];
     let nb: [([usize; 3], usize); 3] = std::array::from_fn(|a| neighbours(ijk[a], g.n[a], per[a]));
-    let mut ng = 0usize;
+    acc.clear();
     let st = p.strength.as_ref();
     let dm = p.damage.as_ref();
     for &sk in &nb[2].0[..nb[2].1] {
@@ -630,8 +633,11 @@ fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], reach: &[[i16; 6]], 
             for &si in &nb[0].0[..nb[0].1] {
                 let sc = g.idx(si, sj, sk);
                 for q in cell_start[sc] as usize..cell_start[sc + 1] as usize {
-                    let r = &reach[q];
-                    if !(range_hits(r[0], r[1], ijk[0], g.n[0], per[0]) && range_hits(r[2], r[3], ijk[1], g.n[1], per[1]) && range_hits(r[4], r[5], ijk[2], g.n[2], per[2])) {
+                    let hits = (0..3).all(|a| {
+                        let (c0, c1) = cell_range(p.x[a][q] - 0.5 * p.h[a][q], p.x[a][q] + 0.5 * p.h[a][q], g.origin[a], g.dx[a]);
+                        range_hits(c0, c1, ijk[a], g.n[a], per[a])
+                    });
+                    if !hits {
                         continue;
                     }
                     let mut iv = [[(0.0, 0.0, 0.0); 3]; 3];
@@ -650,15 +656,11 @@ fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], reach: &[[i16; 6]], 
                         continue;
                     }
                     let key = (p.body[q], p.material[q]);
-                    let gi = match acc[..ng].iter().position(|x| x.key == key) {
+                    let gi = match acc.iter().position(|x| x.key == key) {
                         Some(k) => k,
                         None => {
-                            if ng == MAXG {
-                                return None;
-                            }
-                            acc[ng] = Acc { key, lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3], ..Default::default() };
-                            ng += 1;
-                            ng - 1
+                            acc.push(Acc { key, lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3], ..Default::default() });
+                            acc.len() - 1
                         }
                     };
                     let vq = p.volume(q);
@@ -700,7 +702,6 @@ fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], reach: &[[i16; 6]], 
             }
         }
     }
-    Some(ng)
 }
 
 /// Result of the fast remap.
@@ -756,20 +757,14 @@ pub fn remap_gather(g: &Grid, p: &Particles, cell_start: &mut Vec<u32>, out: &mu
     counts.clear();
     counts.resize(nc, 0);
     let cp = Ptr(counts.as_mut_ptr());
-    let fine = (0..g.n[2]).into_par_iter().all(|k| {
-        let mut acc = [Acc::default(); MAXG];
+    (0..g.n[2]).into_par_iter().for_each(|k| {
+        let mut acc = Vec::new();
         for c in k * layer..(k + 1) * layer {
-            match gather_cell(g, p, cell_start, reach, g.ijk(c), &mut acc) {
-                // SAFETY: each cell written by its own layer only.
-                Some(n) => unsafe { cp.set(c, n as u32) },
-                None => return false,
-            }
+            gather_cell(g, p, cell_start, g.ijk(c), &mut acc);
+            // SAFETY: each cell written by its own layer only.
+            unsafe { cp.set(c, acc.len() as u32) };
         }
-        true
     });
-    if !fine {
-        return FastRemap::Fallback;
-    }
     // lost pieces (free/outflow): sum over the boundary-crossing parts of the boxes
     let mut st = RemapStats::default();
     lost_outside(g, p, &mut st);
@@ -798,12 +793,12 @@ pub fn remap_gather(g: &Grid, p: &Particles, cell_start: &mut Vec<u32>, out: &mu
         });
         let dp: Option<(Ptr<f64>, Ptr<f64>, Ptr<u8>)> = out.damage.as_mut().map(|d| (f(&mut d.vp), f(&mut d.sigma_max), Ptr(d.fractured.as_mut_ptr())));
         let offs_ref = &offs;
-        let reach: &[[i16; 6]] = reach;
         (0..g.n[2]).into_par_iter().for_each(|k| {
-            let mut acc = [Acc::default(); MAXG];
+            let mut acc = Vec::new();
             for c in k * layer..(k + 1) * layer {
                 let ijk = g.ijk(c);
-                let ng = gather_cell(g, p, cell_start, reach, ijk, &mut acc).unwrap_or(0);
+                gather_cell(g, p, cell_start, ijk, &mut acc);
+                let ng = acc.len();
                 let cell_lo: [f64; 3] = std::array::from_fn(|a| g.origin[a] + ijk[a] as f64 * g.dx[a]);
                 let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
                 for (gi, a) in acc[..ng].iter().enumerate() {
@@ -1128,7 +1123,7 @@ mod fast_tests {
         let sa = remap(&g, &mut a, &mut RemapScratch::default());
         let mut out = p.clone();
         let mut cs = sc.cell_start.clone();
-        let sb = match remap_scatter(&g, &mut out, &mut cs, &mut Vec::new(), &mut CellAcc::default()) {
+        let sb = match remap_scatter(&g, &mut out, &mut cs, &mut RemapWindow::default()) {
             FastRemap::Done(s) => s,
             FastRemap::Fallback => panic!("fallback"),
         };
@@ -1174,58 +1169,114 @@ mod fast_tests {
 }
 
 // ---------------------------------------------------------------------------------------
-// Scatter form of the fast remap: every source particle cuts itself along the faces and
-// adds its pieces to per-cell accumulators (z-layers in 3 colours + a serial remainder, so
-// the sums are identical for any thread count). Cells that receive more than one
-// (body, material) group are recomputed by the gather form. The result overwrites `p`.
+// Windowed scatter form of the fast remap: the source z-layers are taken in order (on a
+// periodic z axis the last one first) and every source particle cuts itself along the
+// faces and adds its pieces to the sums of the destination cells. Only the destination
+// layers still receiving pieces, or finished but not yet written back, hold sums: a few
+// layers at a time instead of the grid, so the sums stay in cache and cost a few bytes per
+// cell. A finished layer is written back into the particle store in place as soon as its
+// output range no longer overlaps source particles that are still to be read (by the
+// scatter or by the gather of a later layer). Within a source layer the y-rows run in
+// parallel coloured by 3 (a serial remainder when ny is not a multiple of 3), so every cell
+// receives its pieces in the same order for any thread count. Cells that receive more
+// than one (body, material) group are recomputed by the gather form.
 
-/// Per-cell accumulators of the scatter remap (reused between steps).
-#[derive(Clone, Debug, Default)]
-pub struct CellAcc {
-    key: Vec<u32>,
-    multi: Vec<u8>,
-    m: Vec<f64>,
-    v: Vec<f64>,
-    me: Vec<f64>,
-    mt: Vec<f64>,
-    mp: Vec<f64>,
-    c: Vec<f64>,
-    vx: [Vec<f64>; 3],
-    mu: [Vec<f64>; 3],
-    lo: [Vec<f64>; 3],
-    hi: [Vec<f64>; 3],
-    ms: Vec<[f64; 7]>,
-    md: Vec<(f64, f64, u8)>,
-    counts: Vec<u32>,
+/// Sums of the first (body, material) group that reaches a destination cell.
+#[derive(Clone, Copy)]
+struct CellSum {
+    /// (body << 16) | material of the first piece; `EMPTY` before any piece.
+    key: u32,
+    /// Non-zero once a piece of another group arrived (the cell is then gathered).
+    multi: u32,
+    m: f64,
+    v: f64,
+    me: f64,
+    mt: f64,
+    mp: f64,
+    c: f64,
+    vx: [f64; 3],
+    mu: [f64; 3],
+    lo: [f64; 3],
+    hi: [f64; 3],
 }
 
-impl CellAcc {
-    pub fn bytes(&self) -> usize {
-        self.key.capacity() * 4 + self.multi.capacity() + self.m.capacity() * 8 * 18 + self.ms.capacity() * 56 + self.md.capacity() * 24 + self.counts.capacity() * 4
-    }
+const EMPTY: u32 = u32::MAX;
+
+const EMPTY_SUM: CellSum = CellSum { key: EMPTY, multi: 0, m: 0.0, v: 0.0, me: 0.0, mt: 0.0, mp: 0.0, c: 0.0, vx: [0.0; 3], mu: [0.0; 3], lo: [0.0; 3], hi: [0.0; 3] };
+
+/// Sums of one destination z-layer.
+#[derive(Default)]
+struct LayerSums {
+    s: Vec<CellSum>,
+    /// Mass-weighted deviator and plastic strain (strength only).
+    ms: Vec<[f64; 7]>,
+    /// Mass-weighted pore volume, largest tension, fractured flag (damage only).
+    md: Vec<(f64, f64, u8)>,
+    /// Groups of the multi-group cells (cell index within the layer, groups), by cell.
+    multi: Vec<(usize, Vec<Acc>)>,
+}
+
+impl LayerSums {
     fn reset(&mut self, n: usize, strength: bool, damage: bool) {
-        use rayon::prelude::*;
-        // values are set by the first piece of each cell: only resize
-        let fz = |v: &mut Vec<f64>, x: f64| v.resize(n, x);
-        self.key.resize(n, u32::MAX);
-        self.key.par_chunks_mut(1 << 15).for_each(|c| c.fill(u32::MAX));
-        self.multi.resize(n, 0);
-        self.multi.par_chunks_mut(1 << 15).for_each(|c| c.fill(0));
-        for v in [&mut self.m, &mut self.v, &mut self.me, &mut self.mt, &mut self.mp, &mut self.c] {
-            fz(v, 0.0);
-        }
-        for a in 0..3 {
-            fz(&mut self.vx[a], 0.0);
-            fz(&mut self.mu[a], 0.0);
-            fz(&mut self.lo[a], f64::INFINITY);
-            fz(&mut self.hi[a], f64::NEG_INFINITY);
-        }
+        // values are set by the first piece of each cell: only the key is reset
+        self.s.clear();
+        self.s.resize(n, EMPTY_SUM);
         if strength {
             self.ms.resize(n, [0.0; 7]);
         }
         if damage {
             self.md.resize(n, (0.0, 0.0, 0));
         }
+        self.multi.clear();
+    }
+}
+
+/// Reusable state of the windowed scatter remap: a pool of per-layer sums (a few layers
+/// are in use at a time) and the new per-cell ranges.
+#[derive(Default)]
+pub struct RemapWindow {
+    pool: Vec<LayerSums>,
+    new_start: Vec<u32>,
+}
+
+impl RemapWindow {
+    /// Bytes held (layer sums in the pool and the spare per-cell range array).
+    pub fn bytes(&self) -> usize {
+        let l: usize = self.pool.iter().map(|l| l.s.capacity() * std::mem::size_of::<CellSum>() + l.ms.capacity() * 56 + l.md.capacity() * 24).sum();
+        l + self.new_start.capacity() * 4
+    }
+}
+
+/// Pointers to the sums of one destination layer.
+#[derive(Clone, Copy)]
+struct LayerPtr {
+    s: Ptr<CellSum>,
+    ms: Ptr<[f64; 7]>,
+    md: Ptr<(f64, f64, u8)>,
+}
+
+/// Resize every field of `p` (and its optional blocks) to `n`.
+fn resize_all(p: &mut Particles, n: usize) {
+    p.body.resize(n, 0);
+    p.material.resize(n, 0);
+    for a in 0..3 {
+        p.x[a].resize(n, 0.0);
+        p.h[a].resize(n, 0.0);
+        p.u[a].resize(n, 0.0);
+    }
+    for v in [&mut p.mass, &mut p.rho, &mut p.e, &mut p.p, &mut p.c, &mut p.temperature] {
+        v.resize(n, 0.0);
+    }
+    if let Some(s) = p.strength.as_mut() {
+        for k in 0..6 {
+            s.s[k].resize(n, 0.0);
+        }
+        s.eps_p.resize(n, 0.0);
+    }
+    if let Some(d) = p.damage.as_mut() {
+        d.vp.resize(n, 0.0);
+        d.sigma_max.resize(n, 0.0);
+        d.fractured.resize(n, 0);
     }
 }
 
@@ -1263,37 +1314,273 @@ fn axis_cuts(lo: f64, hi: f64, o: f64, d: f64, n: usize, periodic: bool, out: &m
     k
 }
 
-/// Scatter-form fast remap (see above). `reach` is scratch.
-pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, reach: &mut Vec<[i16; 6]>, acc: &mut CellAcc) -> FastRemap {
+
+/// Scatter source layer `s` into the destination layer sums `lp` (indexed by destination
+/// layer; those `s` reaches must be set). Returns what left through free/outflow faces, in
+/// a fixed order.
+fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<LayerPtr>], per: [bool; 3]) -> RemapStats {
+    use rayon::prelude::*;
+    let [nx, ny, _] = g.n;
+    let layer = nx * ny;
+    let st = p.strength.as_ref();
+    let dm = p.damage.as_ref();
+    let row = |j: usize| -> RemapStats {
+        let mut lost = RemapStats::default();
+        let c0 = s * layer + j * nx;
+        for q in cs[c0] as usize..cs[c0 + nx] as usize {
+            let mut iv = [[(0usize, 0.0, 0.0, 0.0); 3]; 3];
+            let mut cnt = [0usize; 3];
+            for a in 0..3 {
+                cnt[a] = axis_cuts(p.x[a][q] - 0.5 * p.h[a][q], p.x[a][q] + 0.5 * p.h[a][q], g.origin[a], g.dx[a], g.n[a], per[a], &mut iv[a]);
+            }
+            let vq = p.h[0][q] * p.h[1][q] * p.h[2][q];
+            let kq = ((p.body[q] as u32) << 16) | p.material[q] as u32;
+            let mpv = p.mass[q] / vq;
+            let (eq, tq, pq, cq) = (p.e[q], p.temperature[q], p.p[q], p.c[q]);
+            let uq = [p.u[0][q], p.u[1][q], p.u[2][q]];
+            for &(dz, z0, z1, sz) in &iv[2][..cnt[2]] {
+                for &(dy, y0, y1, sy) in &iv[1][..cnt[1]] {
+                    for &(dxc, x0, x1, sx) in &iv[0][..cnt[0]] {
+                        let vol = (x1 - x0) * (y1 - y0) * (z1 - z0);
+                        let m = mpv * vol;
+                        if dz == usize::MAX || dy == usize::MAX || dxc == usize::MAX {
+                            lost.removed += 1;
+                            lost.lost_mass += m;
+                            lost.lost_energy += m * eq;
+                            for b in 0..3 {
+                                lost.lost_momentum[b] += m * uq[b];
+                            }
+                            continue;
+                        }
+                        let Some(l) = lp[dz] else { continue };
+                        let d = dxc + nx * dy;
+                        let b = [(x0, x1, sx), (y0, y1, sy), (z0, z1, sz)];
+                        // SAFETY: rows of one colour write disjoint destination rows; one
+                        // source layer at a time.
+                        unsafe {
+                            let cell = &mut *l.s.at(d);
+                            if cell.key == EMPTY {
+                                *cell = CellSum {
+                                    key: kq,
+                                    multi: 0,
+                                    m,
+                                    v: vol,
+                                    me: m * eq,
+                                    mt: m * tq,
+                                    mp: m * pq,
+                                    c: cq,
+                                    vx: std::array::from_fn(|ax| vol * (0.5 * (b[ax].0 + b[ax].1) + b[ax].2)),
+                                    mu: std::array::from_fn(|ax| m * uq[ax]),
+                                    lo: std::array::from_fn(|ax| b[ax].0 + b[ax].2),
+                                    hi: std::array::from_fn(|ax| b[ax].1 + b[ax].2),
+                                };
+                                if let Some(ss) = st {
+                                    let e = &mut *l.ms.at(d);
+                                    *e = [0.0; 7];
+                                    for kk in 0..6 {
+                                        e[kk] += m * ss.s[kk][q];
+                                    }
+                                    e[6] += m * ss.eps_p[q];
+                                }
+                                if let Some(dd) = dm {
+                                    let e = &mut *l.md.at(d);
+                                    *e = (0.0, 0.0, 0);
+                                    e.0 += m * dd.vp[q];
+                                    e.1 = e.1.max(dd.sigma_max[q]);
+                                    e.2 = e.2.max(dd.fractured[q]);
+                                }
+                                continue;
+                            }
+                            if cell.key != kq {
+                                cell.multi = 1;
+                                continue;
+                            }
+                            cell.m += m;
+                            cell.v += vol;
+                            cell.me += m * eq;
+                            cell.mt += m * tq;
+                            cell.mp += m * pq;
+                            cell.c = cell.c.max(cq);
+                            for ax in 0..3 {
+                                let (lo, hi, sh) = b[ax];
+                                cell.vx[ax] += vol * (0.5 * (lo + hi) + sh);
+                                cell.mu[ax] += m * uq[ax];
+                                cell.lo[ax] = cell.lo[ax].min(lo + sh);
+                                cell.hi[ax] = cell.hi[ax].max(hi + sh);
+                            }
+                            if let Some(ss) = st {
+                                let e = &mut *l.ms.at(d);
+                                for kk in 0..6 {
+                                    e[kk] += m * ss.s[kk][q];
+                                }
+                                e[6] += m * ss.eps_p[q];
+                            }
+                            if let Some(dd) = dm {
+                                let e = &mut *l.md.at(d);
+                                e.0 += m * dd.vp[q];
+                                e.1 = e.1.max(dd.sigma_max[q]);
+                                e.2 = e.2.max(dd.fractured[q]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        lost
+    };
+    let jpar = if ny >= 3 { ny - ny % 3 } else { 0 };
+    let mut parts: Vec<RemapStats> = Vec::new();
+    for colour in 0..3 {
+        let v: Vec<RemapStats> = (0..jpar).into_par_iter().filter(|j| j % 3 == colour).map(row).collect();
+        parts.extend(v);
+    }
+    for j in jpar..ny {
+        parts.push(row(j));
+    }
+    let mut st = RemapStats::default();
+    for l in &parts {
+        st.removed += l.removed;
+        st.lost_mass += l.lost_mass;
+        st.lost_energy += l.lost_energy;
+        for b in 0..3 {
+            st.lost_momentum[b] += l.lost_momentum[b];
+        }
+    }
+    st
+}
+
+/// Write the particles of finished destination layer `f` into `p` at their new indices.
+fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start: &[u32]) {
+    use rayon::prelude::*;
+    let [nx, ny, _] = g.n;
+    let layer = nx * ny;
+    let fp = |v: &mut Vec<f64>| Ptr(v.as_mut_ptr());
+    let body = Ptr(p.body.as_mut_ptr());
+    let mat = Ptr(p.material.as_mut_ptr());
+    let [x0, x1, x2] = &mut p.x;
+    let x = [fp(x0), fp(x1), fp(x2)];
+    let [h0, h1, h2] = &mut p.h;
+    let h = [fp(h0), fp(h1), fp(h2)];
+    let [u0, u1, u2] = &mut p.u;
+    let u = [fp(u0), fp(u1), fp(u2)];
+    let (mass, rho, e, pr, cs, t) = (fp(&mut p.mass), fp(&mut p.rho), fp(&mut p.e), fp(&mut p.p), fp(&mut p.c), fp(&mut p.temperature));
+    let sp: Option<([Ptr<f64>; 6], Ptr<f64>)> = p.strength.as_mut().map(|s| {
+        let [a, b, c, d, e2, f2] = &mut s.s;
+        ([fp(a), fp(b), fp(c), fp(d), fp(e2), fp(f2)], fp(&mut s.eps_p))
+    });
+    let dp: Option<(Ptr<f64>, Ptr<f64>, Ptr<u8>)> = p.damage.as_mut().map(|d| (fp(&mut d.vp), fp(&mut d.sigma_max), Ptr(d.fractured.as_mut_ptr())));
+    let write = |o: usize, a: &Acc, cell_lo: [f64; 3], cell_hi: [f64; 3]| {
+        let iv = 1.0 / a.v;
+        let im = 1.0 / a.m;
+        let xc: [f64; 3] = std::array::from_fn(|ax| a.vx[ax] * iv);
+        let bb: [f64; 3] = std::array::from_fn(|ax| a.hi[ax] - a.lo[ax]);
+        let hh = fit_box(xc, bb, a.v, cell_lo, cell_hi);
+        // SAFETY: output index o belongs to one cell.
+        unsafe {
+            body.set(o, a.key.0);
+            mat.set(o, a.key.1);
+            for ax in 0..3 {
+                x[ax].set(o, xc[ax]);
+                h[ax].set(o, hh[ax]);
+                u[ax].set(o, a.mu[ax] * im);
+            }
+            mass.set(o, a.m);
+            rho.set(o, a.m * iv);
+            e.set(o, a.me * im);
+            pr.set(o, a.mp * im);
+            cs.set(o, a.c);
+            t.set(o, a.mt * im);
+            if let Some((s6, ep)) = &sp {
+                for kk in 0..6 {
+                    s6[kk].set(o, a.ms[kk] / a.m);
+                }
+                ep.set(o, a.mep / a.m);
+            }
+            if let Some((vp, sm, fr)) = &dp {
+                vp.set(o, a.mvp / a.m);
+                sm.set(o, a.smax);
+                fr.set(o, a.frac);
+            }
+        }
+    };
+    let strength = sp.is_some();
+    let damage = dp.is_some();
+    (0..ny).into_par_iter().for_each(|j| {
+        for i in 0..nx {
+            let lc = i + nx * j;
+            let cell = &ls.s[lc];
+            if cell.key == EMPTY {
+                continue;
+            }
+            let cell_lo = [g.origin[0] + i as f64 * g.dx[0], g.origin[1] + j as f64 * g.dx[1], g.origin[2] + f as f64 * g.dx[2]];
+            let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
+            let o = new_start[f * layer + lc] as usize;
+            if cell.multi != 0 {
+                if let Ok(k) = ls.multi.binary_search_by_key(&lc, |v| v.0) {
+                    for (gi, a) in ls.multi[k].1.iter().enumerate() {
+                        write(o + gi, a, cell_lo, cell_hi);
+                    }
+                }
+                continue;
+            }
+            let mut a = Acc {
+                key: ((cell.key >> 16) as u16, (cell.key & 0xffff) as u16),
+                m: cell.m,
+                v: cell.v,
+                vx: cell.vx,
+                mu: cell.mu,
+                me: cell.me,
+                lo: cell.lo,
+                hi: cell.hi,
+                mt: cell.mt,
+                mp: cell.mp,
+                c: cell.c,
+                ..Default::default()
+            };
+            if strength {
+                let s = ls.ms[lc];
+                a.ms.copy_from_slice(&s[..6]);
+                a.mep = s[6];
+            }
+            if damage {
+                let d = ls.md[lc];
+                a.mvp = d.0;
+                a.smax = d.1;
+                a.frac = d.2;
+            }
+            write(o, &a, cell_lo, cell_hi);
+        }
+    });
+}
+
+/// Fast remap in place (see above): `p` sorted by cell with `cell_start` valid for it;
+/// afterwards `p` holds the new particles, sorted, and `cell_start` their ranges. Walls
+/// must have been applied (boxes inside the domain) by the caller via `apply_walls`.
+/// Falls back (nothing changed) when a box reaches beyond the neighbour cells of its cell.
+pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: &mut RemapWindow) -> FastRemap {
     use rayon::prelude::*;
     let nc = g.cells();
-    let layer = g.n[0] * g.n[1];
-    let nz = g.n[2];
+    let [nx, ny, nz] = g.n;
+    let layer = nx * ny;
     if cell_start.len() != nc + 1 || cell_start[nc] as usize != p.len() || g.n.iter().any(|&n| n > 16000) {
         return FastRemap::Fallback;
     }
-    reach.clear();
-    reach.resize(p.len(), [0; 6]);
-    let rp = Ptr(reach.as_mut_ptr());
+    // every box reaches only the neighbour cells of its cell (checked before any write)
     {
         let cs: &[u32] = cell_start;
         let pr: &Particles = p;
-        let ok = (0..nz).into_par_iter().all(|k| {
-            for c in k * layer..(k + 1) * layer {
-                let s = g.ijk(c);
+        let ok = (0..nz * ny).into_par_iter().all(|r| {
+            let (j, k) = (r % ny, r / ny);
+            for i in 0..nx {
+                let c = r * nx + i;
+                let s = [i as i64, j as i64, k as i64];
                 for q in cs[c] as usize..cs[c + 1] as usize {
-                    let mut r = [0i16; 6];
                     for a in 0..3 {
                         let (c0, c1) = cell_range(pr.x[a][q] - 0.5 * pr.h[a][q], pr.x[a][q] + 0.5 * pr.h[a][q], g.origin[a], g.dx[a]);
-                        let sa = s[a] as i64;
-                        if c0 < sa - 1 || c1 > sa + 1 {
+                        if c0 < s[a] - 1 || c1 > s[a] + 1 {
                             return false;
                         }
-                        r[2 * a] = c0 as i16;
-                        r[2 * a + 1] = c1 as i16;
                     }
-                    // SAFETY: one writer per particle.
-                    unsafe { rp.set(q, r) };
                 }
             }
             true
@@ -1304,269 +1591,103 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, rea
     }
     let strength = p.strength.is_some();
     let damage = p.damage.is_some();
-    acc.reset(nc, strength, damage);
     let per = [g.boundary[0] == Boundary::Periodic, g.boundary[1] == Boundary::Periodic, g.boundary[2] == Boundary::Periodic];
-    // --- scatter
-    let lost_parts: Vec<RemapStats> = {
-        let f = |v: &mut Vec<f64>| Ptr(v.as_mut_ptr());
-        let key = Ptr(acc.key.as_mut_ptr());
-        let multi = Ptr(acc.multi.as_mut_ptr());
-        let (am, av, ame, amt, amp, ac) = (f(&mut acc.m), f(&mut acc.v), f(&mut acc.me), f(&mut acc.mt), f(&mut acc.mp), f(&mut acc.c));
-        let [vx0, vx1, vx2] = &mut acc.vx;
-        let avx = [f(vx0), f(vx1), f(vx2)];
-        let [mu0, mu1, mu2] = &mut acc.mu;
-        let amu = [f(mu0), f(mu1), f(mu2)];
-        let [lo0, lo1, lo2] = &mut acc.lo;
-        let alo = [f(lo0), f(lo1), f(lo2)];
-        let [hi0, hi1, hi2] = &mut acc.hi;
-        let ahi = [f(hi0), f(hi1), f(hi2)];
-        let ams = Ptr(acc.ms.as_mut_ptr());
-        let amd = Ptr(acc.md.as_mut_ptr());
-        let cs: &[u32] = cell_start;
-        let pr: &Particles = p;
-        let do_layer = |k: usize| -> RemapStats {
-            let mut lost = RemapStats::default();
-            let st = pr.strength.as_ref();
-            let dm = pr.damage.as_ref();
-            for q in cs[k * layer] as usize..cs[(k + 1) * layer] as usize {
-                let mut iv = [[(0usize, 0.0, 0.0, 0.0); 3]; 3];
-                let mut cnt = [0usize; 3];
-                for a in 0..3 {
-                    cnt[a] = axis_cuts(pr.x[a][q] - 0.5 * pr.h[a][q], pr.x[a][q] + 0.5 * pr.h[a][q], g.origin[a], g.dx[a], g.n[a], per[a], &mut iv[a]);
-                }
-                let vq = pr.h[0][q] * pr.h[1][q] * pr.h[2][q];
-                let kq = ((pr.body[q] as u32) << 16) | pr.material[q] as u32;
-                let mpv = pr.mass[q] / vq;
-                for &(dz, z0, z1, sz) in &iv[2][..cnt[2]] {
-                    for &(dy, y0, y1, sy) in &iv[1][..cnt[1]] {
-                        for &(dxc, x0, x1, sx) in &iv[0][..cnt[0]] {
-                            let vol = (x1 - x0) * (y1 - y0) * (z1 - z0);
-                            let m = mpv * vol;
-                            if dz == usize::MAX || dy == usize::MAX || dxc == usize::MAX {
-                                lost.removed += 1;
-                                lost.lost_mass += m;
-                                lost.lost_energy += m * pr.e[q];
-                                for b in 0..3 {
-                                    lost.lost_momentum[b] += m * pr.u[b][q];
-                                }
-                                continue;
-                            }
-                            let d = dxc + g.n[0] * (dy + g.n[1] * dz);
-                            // SAFETY: colouring: layers of one phase write disjoint cells.
-                            unsafe {
-                                let k0 = *key.at(d);
-                                let first = k0 == u32::MAX;
-                                if first {
-                                    key.set(d, kq);
-                                } else if k0 != kq {
-                                    multi.set(d, 1);
-                                    continue;
-                                }
-                                // first piece sets, later pieces add (no reset pass needed)
-                                #[inline(always)]
-                                unsafe fn put(p: *mut f64, v: f64, first: bool) {
-                                    if first {
-                                        *p = v
-                                    } else {
-                                        *p += v
-                                    }
-                                }
-                                put(am.at(d), m, first);
-                                put(av.at(d), vol, first);
-                                put(ame.at(d), m * pr.e[q], first);
-                                put(amt.at(d), m * pr.temperature[q], first);
-                                put(amp.at(d), m * pr.p[q], first);
-                                let cc = &mut *ac.at(d);
-                                *cc = if first { pr.c[q] } else { cc.max(pr.c[q]) };
-                                let b = [(x0, x1, sx), (y0, y1, sy), (z0, z1, sz)];
-                                for ax in 0..3 {
-                                    let (l, h, s) = b[ax];
-                                    put(avx[ax].at(d), vol * (0.5 * (l + h) + s), first);
-                                    put(amu[ax].at(d), m * pr.u[ax][q], first);
-                                    let lo = &mut *alo[ax].at(d);
-                                    *lo = if first { l + s } else { lo.min(l + s) };
-                                    let hi = &mut *ahi[ax].at(d);
-                                    *hi = if first { h + s } else { hi.max(h + s) };
-                                }
-                                if let Some(s) = st {
-                                    let e = &mut *ams.at(d);
-                                    if first {
-                                        *e = [0.0; 7];
-                                    }
-                                    for kk in 0..6 {
-                                        e[kk] += m * s.s[kk][q];
-                                    }
-                                    e[6] += m * s.eps_p[q];
-                                }
-                                if let Some(dd) = dm {
-                                    let e = &mut *amd.at(d);
-                                    if first {
-                                        *e = (0.0, 0.0, 0);
-                                    }
-                                    e.0 += m * dd.vp[q];
-                                    e.1 = e.1.max(dd.sigma_max[q]);
-                                    e.2 = e.2.max(dd.fractured[q]);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            lost
-        };
-        let kpar = if nz >= 3 { nz - nz % 3 } else { 0 };
-        let mut parts_lost: Vec<(usize, RemapStats)> = Vec::with_capacity(nz);
-        for colour in 0..3 {
-            let v: Vec<(usize, RemapStats)> = (0..kpar).into_par_iter().filter(|k| k % 3 == colour).map(|k| (k, do_layer(k))).collect();
-            parts_lost.extend(v);
-        }
-        for k in kpar..nz {
-            parts_lost.push((k, do_layer(k)));
-        }
-        parts_lost.sort_by_key(|v| v.0);
-        parts_lost.into_iter().map(|v| v.1).collect()
-    };
-    let mut st = RemapStats::default();
-    for l in &lost_parts {
-        st.removed += l.removed;
-        st.lost_mass += l.lost_mass;
-        st.lost_energy += l.lost_energy;
-        for b in 0..3 {
-            st.lost_momentum[b] += l.lost_momentum[b];
-        }
-    }
-    // --- multi-group cells by gather
-    let multi_cells: Vec<usize> = (0..nc).filter(|&c| acc.multi[c] != 0).collect();
-    let mut gathered: Vec<([Acc; MAXG], usize)> = Vec::with_capacity(multi_cells.len());
-    for &c in &multi_cells {
-        let mut a = [Acc::default(); MAXG];
-        match gather_cell(g, p, cell_start, reach, g.ijk(c), &mut a) {
-            Some(n) => gathered.push((a, n)),
-            None => return FastRemap::Fallback,
-        }
-    }
-    // --- offsets
-    acc.counts.clear();
-    acc.counts.resize(nc, 0);
-    for c in 0..nc {
-        acc.counts[c] = if acc.key[c] == u32::MAX { 0 } else { 1 };
-    }
-    for (i, &c) in multi_cells.iter().enumerate() {
-        acc.counts[c] = gathered[i].1 as u32;
-    }
-    let mut offs = Vec::with_capacity(nc + 1);
-    offs.push(0u32);
-    let mut tot = 0u32;
-    for &c in &acc.counts {
-        tot += c;
-        offs.push(tot);
-    }
-    let n_out = tot as usize;
     let n_in = p.len();
-    // --- write the result into p
-    let like = p.clone_shape();
-    resize_like(p, &like, n_out);
-    {
-        let f = |v: &mut Vec<f64>| Ptr(v.as_mut_ptr());
-        let body = Ptr(p.body.as_mut_ptr());
-        let mat = Ptr(p.material.as_mut_ptr());
-        let [x0, x1, x2] = &mut p.x;
-        let x = [f(x0), f(x1), f(x2)];
-        let [h0, h1, h2] = &mut p.h;
-        let h = [f(h0), f(h1), f(h2)];
-        let [u0, u1, u2] = &mut p.u;
-        let u = [f(u0), f(u1), f(u2)];
-        let (mass, rho, e, pr, cs, t) = (f(&mut p.mass), f(&mut p.rho), f(&mut p.e), f(&mut p.p), f(&mut p.c), f(&mut p.temperature));
-        let sp: Option<([Ptr<f64>; 6], Ptr<f64>)> = p.strength.as_mut().map(|s| {
-            let [a, b, c, d, e2, f2] = &mut s.s;
-            ([f(a), f(b), f(c), f(d), f(e2), f(f2)], f(&mut s.eps_p))
-        });
-        let dp: Option<(Ptr<f64>, Ptr<f64>, Ptr<u8>)> = p.damage.as_mut().map(|d| (f(&mut d.vp), f(&mut d.sigma_max), Ptr(d.fractured.as_mut_ptr())));
-        let write = |o: usize, a: &Acc, cell_lo: [f64; 3], cell_hi: [f64; 3]| {
-            let iv = 1.0 / a.v;
-            let im = 1.0 / a.m;
-            let xc: [f64; 3] = std::array::from_fn(|ax| a.vx[ax] * iv);
-            let bb: [f64; 3] = std::array::from_fn(|ax| a.hi[ax] - a.lo[ax]);
-            let hh = fit_box(xc, bb, a.v, cell_lo, cell_hi);
-            // SAFETY: output index o belongs to one cell.
-            unsafe {
-                body.set(o, a.key.0);
-                mat.set(o, a.key.1);
-                for ax in 0..3 {
-                    x[ax].set(o, xc[ax]);
-                    h[ax].set(o, hh[ax]);
-                    u[ax].set(o, a.mu[ax] * im);
-                }
-                mass.set(o, a.m);
-                rho.set(o, a.m * iv);
-                e.set(o, a.me * im);
-                pr.set(o, a.mp * im);
-                cs.set(o, a.c);
-                t.set(o, a.mt * im);
-                if let Some((s6, ep)) = &sp {
-                    for kk in 0..6 {
-                        s6[kk].set(o, a.ms[kk] / a.m);
-                    }
-                    ep.set(o, a.mep / a.m);
-                }
-                if let Some((vp, sm, fr)) = &dp {
-                    vp.set(o, a.mvp / a.m);
-                    sm.set(o, a.smax);
-                    fr.set(o, a.frac);
-                }
+    let mut new_start = std::mem::take(&mut w.new_start);
+    new_start.clear();
+    new_start.resize(nc + 1, 0);
+    // source layers in order; on a periodic z axis the last one first, so that destination
+    // layers finish in ascending order
+    let order: Vec<usize> = if per[2] && nz >= 2 { std::iter::once(nz - 1).chain(0..nz - 1).collect() } else { (0..nz).collect() };
+    let mut pending: Vec<usize> = (0..nz).map(|d| neighbours(d, nz, per[2]).1).collect();
+    let mut slots: Vec<Option<LayerSums>> = (0..nz).map(|_| None).collect();
+    let mut lp: Vec<Option<LayerPtr>> = vec![None; nz];
+    let mut st = RemapStats::default();
+    let mut next_final = 0usize;
+    let mut total = 0usize;
+    let mut ready: Vec<usize> = Vec::new();
+    for &s in &order {
+        let (dl, nd) = neighbours(s, nz, per[2]);
+        for &d in &dl[..nd] {
+            if slots[d].is_none() {
+                let mut ls = w.pool.pop().unwrap_or_default();
+                ls.reset(layer, strength, damage);
+                slots[d] = Some(ls);
             }
-        };
-        let accr: &CellAcc = acc;
-        let offs_r = &offs;
-        let gidx: std::collections::HashMap<usize, usize> = multi_cells.iter().enumerate().map(|(i, &c)| (c, i)).collect();
-        (0..nz).into_par_iter().for_each(|k| {
-            for c in k * layer..(k + 1) * layer {
-                if accr.key[c] == u32::MAX {
-                    continue;
-                }
-                let ijk = g.ijk(c);
-                let cell_lo: [f64; 3] = std::array::from_fn(|a| g.origin[a] + ijk[a] as f64 * g.dx[a]);
-                let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
-                let o = offs_r[c] as usize;
-                if accr.multi[c] != 0 {
-                    let (ga, ng) = &gathered[gidx[&c]];
-                    for (gi, a) in ga[..*ng].iter().enumerate() {
-                        write(o + gi, a, cell_lo, cell_hi);
-                    }
+            let ls = slots[d].as_mut().expect("slot just filled");
+            lp[d] = Some(LayerPtr { s: Ptr(ls.s.as_mut_ptr()), ms: Ptr(ls.ms.as_mut_ptr()), md: Ptr(ls.md.as_mut_ptr()) });
+        }
+        let lost = scatter_layer(g, p, cell_start, s, &lp, per);
+        st.removed += lost.removed;
+        st.lost_mass += lost.lost_mass;
+        st.lost_energy += lost.lost_energy;
+        for b in 0..3 {
+            st.lost_momentum[b] += lost.lost_momentum[b];
+        }
+        for &d in &dl[..nd] {
+            pending[d] -= 1;
+            lp[d] = None;
+        }
+        // finish destination layers in ascending order: gather the multi-group cells
+        // (their sources are still intact) and give every cell its new index range
+        while next_final < nz && pending[next_final] == 0 {
+            let f = next_final;
+            let ls = slots[f].as_mut().expect("a finished layer has sums");
+            let mc: Vec<usize> = (0..layer).filter(|&lc| ls.s[lc].key != EMPTY && ls.s[lc].multi != 0).collect();
+            let pr: &Particles = p;
+            let cs: &[u32] = cell_start;
+            ls.multi = mc
+                .par_iter()
+                .map(|&lc| {
+                    let mut v = Vec::new();
+                    gather_cell(g, pr, cs, [lc % nx, lc / nx, f], &mut v);
+                    (lc, v)
+                })
+                .collect();
+            let mut k = 0usize;
+            for lc in 0..layer {
+                new_start[f * layer + lc] = total as u32;
+                let cell = &ls.s[lc];
+                total += if cell.key == EMPTY {
+                    0
+                } else if cell.multi != 0 {
+                    k += 1;
+                    ls.multi[k - 1].1.len()
                 } else {
-                    let kk = accr.key[c];
-                    let mut a = Acc {
-                        key: ((kk >> 16) as u16, (kk & 0xffff) as u16),
-                        m: accr.m[c],
-                        v: accr.v[c],
-                        vx: [accr.vx[0][c], accr.vx[1][c], accr.vx[2][c]],
-                        mu: [accr.mu[0][c], accr.mu[1][c], accr.mu[2][c]],
-                        me: accr.me[c],
-                        lo: [accr.lo[0][c], accr.lo[1][c], accr.lo[2][c]],
-                        hi: [accr.hi[0][c], accr.hi[1][c], accr.hi[2][c]],
-                        mt: accr.mt[c],
-                        mp: accr.mp[c],
-                        c: accr.c[c],
-                        ..Default::default()
-                    };
-                    if strength {
-                        let s = accr.ms[c];
-                        a.ms.copy_from_slice(&s[..6]);
-                        a.mep = s[6];
-                    }
-                    if damage {
-                        let d = accr.md[c];
-                        a.mvp = d.0;
-                        a.smax = d.1;
-                        a.frac = d.2;
-                    }
-                    write(o, &a, cell_lo, cell_hi);
-                }
+                    1
+                };
             }
-        });
+            ready.push(f);
+            next_final += 1;
+        }
+        // write back the finished layers whose output range holds no source still needed:
+        // sources of layers ≥ next_final − 1 (scatter and gathers to come) and, on a periodic
+        // z axis, layer 0 until the last layer is finished
+        let done = next_final == nz;
+        let needed_lo = if done { usize::MAX } else if next_final == 0 { 0 } else { cell_start[(next_final - 1) * layer] as usize };
+        let wrap_hi = if !done && per[2] && nz >= 2 { cell_start[layer] as usize } else { 0 };
+        let mut keep = Vec::new();
+        for &f in &ready {
+            let (a, b) = (new_start[f * layer] as usize, if f + 1 < next_final { new_start[(f + 1) * layer] as usize } else { total });
+            let safe = a == b || (b <= needed_lo && a >= wrap_hi);
+            if !safe {
+                keep.push(f);
+                continue;
+            }
+            if p.len() < b {
+                resize_all(p, b);
+            }
+            let ls = slots[f].take().expect("a ready layer has sums");
+            write_layer(g, p, &ls, f, &new_start);
+            w.pool.push(ls);
+        }
+        ready = keep;
     }
-    *cell_start = offs;
-    st.merges = n_in.saturating_sub(n_out);
+    debug_assert!(ready.is_empty() && next_final == nz);
+    new_start[nc] = total as u32;
+    resize_all(p, total);
+    w.new_start = std::mem::replace(cell_start, new_start);
+    st.merges = n_in.saturating_sub(total);
     FastRemap::Done(st)
 }
 
