@@ -4,12 +4,12 @@ use fpic::hydro::{HydroParams, HydroStage};
 use fpic::particles::init::{fill, CellInit};
 use fpic::validate::hydro::gas;
 
-fn run(threads: usize) -> Vec<f64> {
+fn run(threads: usize, shape: [usize; 3], boundary: [Boundary; 3]) -> Vec<f64> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let n = 12;
-        let mut g = Grid::new([0.0; 3], [1.0 / n as f64; 3], [n, n, 2 * n]);
-        g.boundary = [Boundary::Periodic, Boundary::Wall, Boundary::Free];
+        let mut g = Grid::new([0.0; 3], [1.0 / n as f64; 3], shape);
+        g.boundary = boundary;
         let mut st = HydroStage::new(&g, &[gas(1.4)], HydroParams::default()).unwrap();
         let mut p = fill(&g, &st.eos, |x| {
             let r2 = (x[0] - 0.5).powi(2) + (x[1] - 0.5).powi(2) + (x[2] - 0.9).powi(2);
@@ -27,10 +27,22 @@ fn run(threads: usize) -> Vec<f64> {
     })
 }
 
+fn identical(shape: [usize; 3], boundary: [Boundary; 3]) {
+    let a = run(1, shape, boundary);
+    for t in [2, 3] {
+        let b = run(t, shape, boundary);
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{t} threads differ from 1");
+    }
+}
+
 #[test]
-fn identical_for_one_and_two_threads() {
-    let a = run(1);
-    let b = run(2);
-    assert_eq!(a.len(), b.len());
-    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+fn identical_for_one_two_and_three_threads() {
+    identical([12, 12, 24], [Boundary::Periodic, Boundary::Wall, Boundary::Free]);
+}
+
+/// Periodic z (the remap window wraps) and two uneven bands of rows in the remap scatter.
+#[test]
+fn identical_for_any_thread_count_periodic_z() {
+    identical([12, 17, 24], [Boundary::Wall, Boundary::Periodic, Boundary::Periodic]);
 }

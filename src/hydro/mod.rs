@@ -634,10 +634,12 @@ pub struct DeviatorCall<'a> {
 }
 
 /// Pass 3c (main step, after `flip_velocities` and `musl_floored_nodes`): positions, sizes,
-/// density and total energy; optional deviator update with L = ∇u^{n+1}.
+/// density and total energy; optional deviator update with L = ∇u^{n+1}. With `flip` =
+/// Some(pic) it also does `flip_velocities` in the same pass (same arithmetic; valid when
+/// no node is floored, so that `musl_floored_nodes` has nothing to do in between).
 /// Returns the first violation (lowest particle index) if any.
 #[allow(clippy::too_many_arguments)]
-pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64, hook: Option<&dyn DeviatorUpdate>) -> Option<Violation> {
+pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64, hook: Option<&dyn DeviatorUpdate>, flip: Option<f64>) -> Option<Violation> {
     let off = corner_offsets(g);
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     let len = parts.len();
@@ -648,6 +650,8 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
     let h: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.h[a].as_mut_ptr()));
     let rho = SyncPtr(parts.rho.as_mut_ptr());
     let e = SyncPtr(parts.e.as_mut_ptr());
+    let up: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.u[a].as_mut_ptr()));
+    let an: [&[f64]; 3] = [&n.f[0], &n.f[1], &n.f[2]];
     let pr = &parts.p;
     let temp = &parts.temperature;
     let mats = &parts.material;
@@ -673,6 +677,20 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
                             ug[a] += s * un[a][j];
                         }
                         w += s * wn[j];
+                    }
+                    if let Some(pic) = flip {
+                        let mut acc = [0.0; 3];
+                        for k in 0..8 {
+                            let j = st.base + off[k];
+                            let s = st.s[k];
+                            for a in 0..3 {
+                                acc[a] += s * an[a][j];
+                            }
+                        }
+                        for a in 0..3 {
+                            let fl = up[a].get(i) + dt * acc[a];
+                            up[a].set(i, (1.0 - pic) * fl + pic * ug[a]);
+                        }
                     }
                     let l = gradient(&st, &off, &un);
                     let lb = gradient(&st, &off, &ubn);

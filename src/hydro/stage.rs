@@ -192,9 +192,14 @@ impl HydroStage {
         update_nodes(n, dt);
         let t3 = std::time::Instant::now();
         let hook = if parts.strength.is_some() { self.hook.as_deref() } else { None };
-        flip_velocities(grid, parts, n, dt, self.params.pic_fraction);
-        musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
-        let r = main_step(grid, parts, n, &self.q, dt, hook);
+        let pic = self.params.pic_fraction;
+        let r = if n.clip.par_iter().any(|&c| c & FLOORED != 0) {
+            flip_velocities(grid, parts, n, dt, pic);
+            musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
+            main_step(grid, parts, n, &self.q, dt, hook, None)
+        } else {
+            main_step(grid, parts, n, &self.q, dt, hook, Some(pic))
+        };
         let t4 = std::time::Instant::now();
         self.timings[2] += (t1 - t0).as_secs_f64();
         self.timings[3] += (t2 - t1).as_secs_f64();
