@@ -1176,13 +1176,16 @@ mod fast_tests {
 // layers at a time instead of the grid, so the sums stay in cache and cost a few bytes per
 // cell. A finished layer is written back into the particle store in place as soon as its
 // output range no longer overlaps source particles that are still to be read (by the
-// scatter or by the gather of a later layer). Within a source layer the y-rows run in
-// parallel coloured by 3 (a serial remainder when ny is not a multiple of 3), so every cell
-// receives its pieces in the same order for any thread count. Cells that receive more
+// scatter or by the gather of a later layer). Within a source layer bands of y-rows run in
+// parallel (a fixed partition, see `scatter_layer`), so every cell receives its pieces in
+// the same order for any thread count. Cells that receive more
 // than one (body, material) group are recomputed by the gather form.
 
-/// Sums of the first (body, material) group that reaches a destination cell.
+/// Sums of the first (body, material) group that reaches a destination cell (two cache
+/// lines). Pressure, sound speed and temperature are not carried: the EOS pass that follows
+/// the remap evaluates them from ρ and e.
 #[derive(Clone, Copy)]
+#[repr(C, align(64))]
 struct CellSum {
     /// (body << 16) | material of the first piece; `EMPTY` before any piece.
     key: u32,
@@ -1191,9 +1194,6 @@ struct CellSum {
     m: f64,
     v: f64,
     me: f64,
-    mt: f64,
-    mp: f64,
-    c: f64,
     vx: [f64; 3],
     mu: [f64; 3],
     lo: [f64; 3],
@@ -1202,7 +1202,7 @@ struct CellSum {
 
 const EMPTY: u32 = u32::MAX;
 
-const EMPTY_SUM: CellSum = CellSum { key: EMPTY, multi: 0, m: 0.0, v: 0.0, me: 0.0, mt: 0.0, mp: 0.0, c: 0.0, vx: [0.0; 3], mu: [0.0; 3], lo: [0.0; 3], hi: [0.0; 3] };
+const EMPTY_SUM: CellSum = CellSum { key: EMPTY, multi: 0, m: 0.0, v: 0.0, me: 0.0, vx: [0.0; 3], mu: [0.0; 3], lo: [0.0; 3], hi: [0.0; 3] };
 
 /// Sums of one destination z-layer.
 #[derive(Default)]
@@ -1247,6 +1247,9 @@ impl RemapWindow {
     }
 }
 
+/// Rows per band in the parallel scatter of a layer (≥ 4 so that bands run independently).
+const ROWS_PER_BAND: usize = 8;
+
 /// Pointers to the sums of one destination layer.
 #[derive(Clone, Copy)]
 struct LayerPtr {
@@ -1288,7 +1291,9 @@ fn axis_cuts(lo: f64, hi: f64, o: f64, d: f64, n: usize, periodic: bool, out: &m
     let nn = n as i64;
     let map = |c: i64| -> (usize, f64) {
         if periodic {
-            let w = c.rem_euclid(nn);
+            // one period away at most when called from the remap (boxes checked)
+            let w = if c < 0 { c + nn } else if c >= nn { c - nn } else { c };
+            let w = if (0..nn).contains(&w) { w } else { c.rem_euclid(nn) };
             (w as usize, (w - c) as f64 * d)
         } else if c < 0 || c >= nn {
             (usize::MAX, 0.0)
@@ -1336,7 +1341,7 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
             let vq = p.h[0][q] * p.h[1][q] * p.h[2][q];
             let kq = ((p.body[q] as u32) << 16) | p.material[q] as u32;
             let mpv = p.mass[q] / vq;
-            let (eq, tq, pq, cq) = (p.e[q], p.temperature[q], p.p[q], p.c[q]);
+            let eq = p.e[q];
             let uq = [p.u[0][q], p.u[1][q], p.u[2][q]];
             for &(dz, z0, z1, sz) in &iv[2][..cnt[2]] {
                 for &(dy, y0, y1, sy) in &iv[1][..cnt[1]] {
@@ -1355,8 +1360,8 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                         let Some(l) = lp[dz] else { continue };
                         let d = dxc + nx * dy;
                         let b = [(x0, x1, sx), (y0, y1, sy), (z0, z1, sz)];
-                        // SAFETY: rows of one colour write disjoint destination rows; one
-                        // source layer at a time.
+                        // SAFETY: rows running together write disjoint destination rows;
+                        // one source layer at a time.
                         unsafe {
                             let cell = &mut *l.s.at(d);
                             if cell.key == EMPTY {
@@ -1366,9 +1371,6 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                                     m,
                                     v: vol,
                                     me: m * eq,
-                                    mt: m * tq,
-                                    mp: m * pq,
-                                    c: cq,
                                     vx: std::array::from_fn(|ax| vol * (0.5 * (b[ax].0 + b[ax].1) + b[ax].2)),
                                     mu: std::array::from_fn(|ax| m * uq[ax]),
                                     lo: std::array::from_fn(|ax| b[ax].0 + b[ax].2),
@@ -1398,9 +1400,6 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                             cell.m += m;
                             cell.v += vol;
                             cell.me += m * eq;
-                            cell.mt += m * tq;
-                            cell.mp += m * pq;
-                            cell.c = cell.c.max(cq);
                             for ax in 0..3 {
                                 let (lo, hi, sh) = b[ax];
                                 cell.vx[ax] += vol * (0.5 * (lo + hi) + sh);
@@ -1428,14 +1427,26 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
         }
         lost
     };
-    let jpar = if ny >= 3 { ny - ny % 3 } else { 0 };
+    // bands of consecutive rows (their destination rows stay in cache); the band count
+    // depends on ny only. First every band's rows but its last two, then those: rows
+    // running at the same time are ≥ 3 apart, so their destination rows are disjoint
+    let nb = (ny / ROWS_PER_BAND).max(1);
+    let band = |b: usize| (b * ny / nb, (b + 1) * ny / nb);
     let mut parts: Vec<RemapStats> = Vec::new();
-    for colour in 0..3 {
-        let v: Vec<RemapStats> = (0..jpar).into_par_iter().filter(|j| j % 3 == colour).map(row).collect();
-        parts.extend(v);
-    }
-    for j in jpar..ny {
-        parts.push(row(j));
+    if nb == 1 {
+        parts.extend((0..ny).map(row));
+    } else {
+        for phase in 0..2 {
+            let v: Vec<Vec<RemapStats>> = (0..nb)
+                .into_par_iter()
+                .map(|b| {
+                    let (j0, j1) = band(b);
+                    let r = if phase == 0 { j0..j1 - 2 } else { j1 - 2..j1 };
+                    r.map(row).collect()
+                })
+                .collect();
+            parts.extend(v.into_iter().flatten());
+        }
     }
     let mut st = RemapStats::default();
     for l in &parts {
@@ -1449,7 +1460,8 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
     st
 }
 
-/// Write the particles of finished destination layer `f` into `p` at their new indices.
+/// Write the particles of finished destination layer `f` into `p` at their new indices
+/// (p, c and T excepted: the EOS pass after the remap sets them).
 fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start: &[u32]) {
     use rayon::prelude::*;
     let [nx, ny, _] = g.n;
@@ -1463,7 +1475,7 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start:
     let h = [fp(h0), fp(h1), fp(h2)];
     let [u0, u1, u2] = &mut p.u;
     let u = [fp(u0), fp(u1), fp(u2)];
-    let (mass, rho, e, pr, cs, t) = (fp(&mut p.mass), fp(&mut p.rho), fp(&mut p.e), fp(&mut p.p), fp(&mut p.c), fp(&mut p.temperature));
+    let (mass, rho, e) = (fp(&mut p.mass), fp(&mut p.rho), fp(&mut p.e));
     let sp: Option<([Ptr<f64>; 6], Ptr<f64>)> = p.strength.as_mut().map(|s| {
         let [a, b, c, d, e2, f2] = &mut s.s;
         ([fp(a), fp(b), fp(c), fp(d), fp(e2), fp(f2)], fp(&mut s.eps_p))
@@ -1487,9 +1499,6 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start:
             mass.set(o, a.m);
             rho.set(o, a.m * iv);
             e.set(o, a.me * im);
-            pr.set(o, a.mp * im);
-            cs.set(o, a.c);
-            t.set(o, a.mt * im);
             if let Some((s6, ep)) = &sp {
                 for kk in 0..6 {
                     s6[kk].set(o, a.ms[kk] / a.m);
@@ -1532,9 +1541,6 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start:
                 me: cell.me,
                 lo: cell.lo,
                 hi: cell.hi,
-                mt: cell.mt,
-                mp: cell.mp,
-                c: cell.c,
                 ..Default::default()
             };
             if strength {
