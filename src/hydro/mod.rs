@@ -69,10 +69,6 @@ unsafe impl Send for SyncPtr {}
 unsafe impl Sync for SyncPtr {}
 impl SyncPtr {
     #[inline]
-    pub(crate) unsafe fn add(&self, i: usize, v: f64) {
-        *self.0.add(i) += v;
-    }
-    #[inline]
     pub(crate) unsafe fn set(&self, i: usize, v: f64) {
         *self.0.add(i) = v;
     }
@@ -82,32 +78,59 @@ impl SyncPtr {
     }
 }
 
-/// Node arrays of the preliminary step (reused between steps). All (nx+1)(ny+1)(nz+1).
+/// One grid node of the preliminary step. The fields of a node sit together so that the 8
+/// corners of a particle touch few cache lines in every pass.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Node {
+    /// Mass (kg); after `update_nodes`: kinetic power per unit mass F·ū/M (W/kg).
+    pub m: f64,
+    /// Node volume Σ_p S_np V_p (m³); after `node_velocities`: the kinematic mass
+    /// M' = max(M, f ρ̄ V_cell/8) with ρ̄ = M / volume (kg); after `update_nodes`: M (kg).
+    /// See "Free surfaces".
+    pub mk: f64,
+    /// Momentum (kg m/s); after `update_nodes`: new velocity u^{n+1} (m/s).
+    pub p: [f64; 3],
+    /// Force (N); after `update_nodes`: acceleration F/M (m/s²).
+    pub f: [f64; 3],
+    /// Old velocity u^n; after `update_nodes`: ū = (u^n + u^{n+1})/2 (m/s).
+    pub ub: [f64; 3],
+}
+
+/// Node records of the preliminary step (reused between steps), (nx+1)(ny+1)(nz+1).
 #[derive(Clone, Debug, Default)]
 pub struct Nodes {
-    /// Mass (kg); after `update_nodes`: kinetic power per unit mass F·ū/M (W/kg).
-    pub m: Vec<f64>,
-    /// Momentum (kg m/s); after `update_nodes`: new velocity u^{n+1} (m/s).
-    pub p: [Vec<f64>; 3],
-    /// Force (N); after `update_nodes`: acceleration F/M (m/s²).
-    pub f: [Vec<f64>; 3],
-    /// Old velocity u^n; after `update_nodes`: ū = (u^n + u^{n+1})/2 (m/s).
-    pub ub: [Vec<f64>; 3],
-    /// Node volume Σ_p S_np V_p (m³); after `kinematic_mass`: the kinematic mass
-    /// M' = max(M, f ρ̄ V_cell/8) with ρ̄ = M / volume (kg). See "Free surfaces".
-    pub mk: Vec<f64>,
-    /// Wall-clipped velocity components (bit a for axis a), set by `wall_clip_force`.
+    pub v: Vec<Node>,
+    /// Wall-clipped velocity components (bit a for axis a), set by `wall_clip_force`;
+    /// `FLOORED` set by `node_velocities`.
     pub clip: Vec<u8>,
 }
 
 impl Nodes {
     pub fn new(g: &Grid) -> Nodes {
         let n = g.nodes();
-        let z = || vec![0.0; n];
-        Nodes { m: z(), p: [z(), z(), z()], f: [z(), z(), z()], ub: [z(), z(), z()], mk: z(), clip: vec![0; n] }
+        Nodes { v: vec![Node::default(); n], clip: vec![0; n] }
+    }
+    pub fn len(&self) -> usize {
+        self.v.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.v.is_empty()
     }
     pub fn bytes(&self) -> usize {
-        11 * 8 * self.m.capacity() + self.clip.capacity()
+        std::mem::size_of::<Node>() * self.v.capacity() + self.clip.capacity()
+    }
+}
+
+/// Raw pointer to node records shared across threads for writes to provably disjoint nodes.
+#[derive(Clone, Copy)]
+struct NodePtr(*mut Node);
+unsafe impl Send for NodePtr {}
+unsafe impl Sync for NodePtr {}
+impl NodePtr {
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn at(&self, j: usize) -> &mut Node {
+        &mut *self.0.add(j)
     }
 }
 
@@ -184,24 +207,16 @@ pub fn for_each_layer_coloured(g: &Grid, cell_start: &[u32], f: impl Fn(std::ops
 /// Particle chunk size for per-particle parallel loops (fixed: results do not depend on it).
 pub const CHUNK: usize = 4096;
 
-/// Zero the node arrays.
+/// Zero the node records.
 pub fn clear_nodes(n: &mut Nodes) {
-    let z = |v: &mut Vec<f64>| v.par_chunks_mut(1 << 16).for_each(|c| c.fill(0.0));
-    z(&mut n.m);
-    z(&mut n.mk);
+    n.v.par_chunks_mut(1 << 14).for_each(|c| c.fill(Node::default()));
     n.clip.par_chunks_mut(1 << 16).for_each(|c| c.fill(0));
-    for a in 0..3 {
-        z(&mut n.p[a]);
-        z(&mut n.f[a]);
-    }
 }
 
 /// Pass 1: particle mass, momentum and volume to nodes.
 pub fn scatter_mass_momentum(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes) {
     let off = corner_offsets(g);
-    let m = SyncPtr(n.m.as_mut_ptr());
-    let vol = SyncPtr(n.mk.as_mut_ptr());
-    let p = [SyncPtr(n.p[0].as_mut_ptr()), SyncPtr(n.p[1].as_mut_ptr()), SyncPtr(n.p[2].as_mut_ptr())];
+    let np = NodePtr(n.v.as_mut_ptr());
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     for_each_layer_coloured(g, cell_start, |r| {
         for i in r {
@@ -210,102 +225,86 @@ pub fn scatter_mass_momentum(g: &Grid, parts: &Particles, cell_start: &[u32], n:
             let vi = parts.volume(i);
             let mu = [mi * parts.u[0][i], mi * parts.u[1][i], mi * parts.u[2][i]];
             for k in 0..8 {
-                let j = st.base + off[k];
                 let s = st.s[k];
                 // SAFETY: layer colouring makes node planes disjoint between threads.
-                unsafe {
-                    m.add(j, s * mi);
-                    vol.add(j, s * vi);
-                    p[0].add(j, s * mu[0]);
-                    p[1].add(j, s * mu[1]);
-                    p[2].add(j, s * mu[2]);
-                }
+                let nd = unsafe { np.at(st.base + off[k]) };
+                nd.m += s * mi;
+                nd.mk += s * vi;
+                nd.p[0] += s * mu[0];
+                nd.p[1] += s * mu[1];
+                nd.p[2] += s * mu[2];
             }
         }
     });
 }
 
-/// Sum the two copies of nodes on periodic axes (x, then y, then z: corners get all copies).
-pub fn fold_periodic(g: &Grid, fields: &mut [&mut Vec<f64>]) {
+/// Sum the two copies of nodes on periodic axes (x, then y, then z: corners get all
+/// copies); `sum(a, b)` sets the chosen fields of both nodes to their sum.
+pub fn fold_periodic(g: &Grid, v: &mut [Node], sum: impl Fn(&mut Node, &mut Node)) {
     let nn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
     for a in 0..3 {
         if g.boundary[a] != Boundary::Periodic {
             continue;
         }
         let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-        for v in fields.iter_mut() {
-            for jb in 0..nn[b] {
-                for jc in 0..nn[c] {
-                    let mut lo = [0usize; 3];
-                    lo[b] = jb;
-                    lo[c] = jc;
-                    let mut hi = lo;
-                    hi[a] = g.n[a];
-                    let il = g.node_idx(lo[0], lo[1], lo[2]);
-                    let ih = g.node_idx(hi[0], hi[1], hi[2]);
-                    let s = v[il] + v[ih];
-                    v[il] = s;
-                    v[ih] = s;
-                }
+        for jb in 0..nn[b] {
+            for jc in 0..nn[c] {
+                let mut lo = [0usize; 3];
+                lo[b] = jb;
+                lo[c] = jc;
+                let mut hi = lo;
+                hi[a] = g.n[a];
+                let il = g.node_idx(lo[0], lo[1], lo[2]);
+                let ih = g.node_idx(hi[0], hi[1], hi[2]);
+                let (x, y) = v.split_at_mut(ih);
+                sum(&mut x[il], &mut y[0]);
             }
         }
     }
+}
+
+/// Sum of `a` and `b` into both (for `fold_periodic`).
+#[inline]
+pub(crate) fn both(a: &mut f64, b: &mut f64) {
+    let s = *a + *b;
+    *a = s;
+    *b = s;
 }
 
 /// Unilateral rigid walls (matter may separate from a wall, never enter it), applied at the
 /// nodes of wall faces: the normal momentum is clipped to point away from the wall, and the
 /// normal force is limited by `wall_clip_force`. Both act before ū is formed, so the
 /// total-energy bookkeeping stays exact (no wall work).
-pub fn wall_clip_momentum(g: &Grid, p: &mut [Vec<f64>; 3]) {
+pub fn wall_clip_momentum(g: &Grid, v: &mut [Node]) {
     wall_faces(g, |a, face, j| {
-        let v = &mut p[a][j];
-        if (face == 0 && *v < 0.0) || (face != 0 && *v > 0.0) {
-            *v = 0.0;
+        let p = &mut v[j].p[a];
+        if (face == 0 && *p < 0.0) || (face != 0 && *p > 0.0) {
+            *p = 0.0;
         }
     });
 }
 
 /// See `wall_clip_momentum`: where the new normal velocity u + Δt F/M' would enter the wall
-/// (M' the kinematic mass `n.mk`), the wall's reaction makes it −u (elastic contact within
+/// (M' the kinematic mass `mk`), the wall's reaction makes it −u (elastic contact within
 /// the step): then ū = 0 at the node, the wall does no work and total energy stays exact. A
 /// node at rest on the wall keeps 0. Clipped components are marked in `n.clip`.
 pub fn wall_clip_force(g: &Grid, n: &mut Nodes, dt: f64) {
-    let Nodes { f, ub, mk, clip, .. } = n;
+    let Nodes { v, clip } = n;
     wall_faces(g, |a, face, j| {
-        let (fv, u, mm) = (f[a][j], ub[a][j], mk[j]);
+        let nd = &mut v[j];
+        let (fv, u, mm) = (nd.f[a], nd.ub[a], nd.mk);
         if mm <= 0.0 {
             return;
         }
         let un = u + dt * fv / mm;
         if (face == 0 && un < 0.0) || (face != 0 && un > 0.0) {
-            f[a][j] = -2.0 * u * mm / dt;
+            nd.f[a] = -2.0 * u * mm / dt;
             clip[j] |= 1 << a;
         }
     });
 }
 
-/// Node volume (in `n.mk`, from `scatter_mass_momentum`, periodic copies folded) → kinematic
-/// mass M' = M max(1, f V_cell / (8 V_n)), i.e. the node mass with the node volume floored
-/// at f V_cell/8 at the node's own mean density M/V_n (see "Free surfaces" in the module
-/// doc). Nodes touched by a full cell of matter have V_n ≥ V_cell/8 and keep M' = M (f ≤ 1).
-pub fn kinematic_mass(g: &Grid, n: &mut Nodes, f: f64) {
-    let vmin = f * g.cell_volume() / 8.0;
-    let m = &n.m;
-    n.mk.par_chunks_mut(CHUNK).zip(n.clip.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (out, fl))| {
-        let o = c * CHUNK;
-        for (k, v) in out.iter_mut().enumerate() {
-            let (mm, vn) = (m[o + k], *v);
-            if vn > 0.0 && vn < vmin && mm > 0.0 {
-                *v = mm * (vmin / vn);
-                fl[k] |= FLOORED;
-            } else {
-                *v = mm;
-            }
-        }
-    });
-}
-
-/// `Nodes::clip` bit of a node whose volume is below the floor (see `kinematic_mass`).
+/// `Nodes::clip` bit of a node whose volume is below the floor (see `node_velocities`).
 pub const FLOORED: u8 = 8;
 
 /// Call `f(axis, face index, node)` for every node on a wall face.
@@ -330,53 +329,39 @@ fn wall_faces(g: &Grid, mut f: impl FnMut(usize, usize, usize)) {
     }
 }
 
-/// Zero the normal component of a node vector field on wall faces (bilateral wall).
-pub fn wall_zero_normal(g: &Grid, v: &mut [Vec<f64>; 3]) {
-    let nn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
-    for a in 0..3 {
-        if g.boundary[a] != Boundary::Wall {
-            continue;
-        }
-        let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-        for face in [0, g.n[a]] {
-            for jb in 0..nn[b] {
-                for jc in 0..nn[c] {
-                    let mut ix = [0usize; 3];
-                    ix[a] = face;
-                    ix[b] = jb;
-                    ix[c] = jc;
-                    v[a][g.node_idx(ix[0], ix[1], ix[2])] = 0.0;
-                }
+/// Node velocities u^n = P/M into `ub` (zero where there is no mass), and the node volume
+/// (in `mk`, from `scatter_mass_momentum`, periodic copies folded) → kinematic mass
+/// M' = M max(1, f V_cell / (8 V_n)), i.e. the node mass with the node volume floored at
+/// f V_cell/8 at the node's own mean density M/V_n (see "Free surfaces" in the module
+/// doc); floored nodes are marked `FLOORED`. Nodes touched by a full cell of matter have
+/// V_n ≥ V_cell/8 and keep M' = M (f ≤ 1).
+pub fn node_velocities(g: &Grid, n: &mut Nodes, f: f64) {
+    let vmin = f * g.cell_volume() / 8.0;
+    n.v.par_chunks_mut(CHUNK).zip(n.clip.par_chunks_mut(CHUNK)).for_each(|(out, fl)| {
+        for (nd, c) in out.iter_mut().zip(fl.iter_mut()) {
+            let (mm, vn) = (nd.m, nd.mk);
+            if vn > 0.0 && vn < vmin && mm > 0.0 {
+                nd.mk = mm * (vmin / vn);
+                *c |= FLOORED;
+            } else {
+                nd.mk = mm;
+            }
+            for a in 0..3 {
+                nd.ub[a] = if mm > 0.0 { nd.p[a] / mm } else { 0.0 };
             }
         }
-    }
+    });
 }
 
-/// Node velocities u^n = P/M into `ub` (zero where there is no mass).
-pub fn node_velocities(n: &mut Nodes) {
-    let m = &n.m;
-    for a in 0..3 {
-        let p = &n.p[a];
-        n.ub[a].par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-            let o = c * CHUNK;
-            for (k, v) in out.iter_mut().enumerate() {
-                let mm = m[o + k];
-                *v = if mm > 0.0 { p[o + k] / mm } else { 0.0 };
-            }
-        });
-    }
-}
-
-/// Velocity gradient L[i][j] = Σ_n u_n,i ∂_j S_n from a node velocity field.
-#[inline]
-pub fn gradient(st: &Stencil, off: &[usize; 8], u: &[&[f64]; 3]) -> [[f64; 3]; 3] {
+/// Velocity gradient L[i][j] = Σ_n u_n,i ∂_j S_n from a node velocity field `u(node)`.
+#[inline(always)]
+pub fn gradient(st: &Stencil, off: &[usize; 8], v: &[Node], u: impl Fn(&Node) -> [f64; 3]) -> [[f64; 3]; 3] {
     let mut l = [[0.0; 3]; 3];
     for k in 0..8 {
-        let j = st.base + off[k];
+        let uk = u(&v[st.base + off[k]]);
         for i in 0..3 {
-            let ui = u[i][j];
             for d in 0..3 {
-                l[i][d] += ui * st.gs[k][d];
+                l[i][d] += uk[i] * st.gs[k][d];
             }
         }
     }
@@ -399,16 +384,26 @@ pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -
 pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64) {
     let off = corner_offsets(g);
     let dxq = g.cell_volume().cbrt();
-    let f = [SyncPtr(n.f[0].as_mut_ptr()), SyncPtr(n.f[1].as_mut_ptr()), SyncPtr(n.f[2].as_mut_ptr())];
+    let np = NodePtr(n.v.as_mut_ptr());
     let qp = SyncPtr(q.as_mut_ptr());
-    let ub: [&[f64]; 3] = [&n.ub[0], &n.ub[1], &n.ub[2]];
     let dev = parts.strength.as_ref();
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     for_each_layer_coloured(g, cell_start, |r| {
         for i in r {
             let st = stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
-            let l = gradient(&st, &off, &ub);
-            let div = l[0][0] + l[1][1] + l[2][2];
+            // SAFETY: layer colouring makes node planes disjoint between threads; the
+            // velocities read here are not written in this pass.
+            let div;
+            {
+                let mut l = [0.0; 3];
+                for k in 0..8 {
+                    let nd = unsafe { np.at(st.base + off[k]) };
+                    for d in 0..3 {
+                        l[d] += nd.ub[d] * st.gs[k][d];
+                    }
+                }
+                div = l[0] + l[1] + l[2];
+            }
             let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div, dxq);
             // SAFETY: each particle index is visited once.
             unsafe { qp.set(i, qi) };
@@ -417,13 +412,11 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
             match dev {
                 None => {
                     for k in 0..8 {
-                        let j = st.base + off[k];
                         let gk = st.gs[k];
-                        unsafe {
-                            f[0].add(j, pt * gk[0]);
-                            f[1].add(j, pt * gk[1]);
-                            f[2].add(j, pt * gk[2]);
-                        }
+                        let nd = unsafe { np.at(st.base + off[k]) };
+                        nd.f[0] += pt * gk[0];
+                        nd.f[1] += pt * gk[1];
+                        nd.f[2] += pt * gk[2];
                     }
                 }
                 Some(sf) => {
@@ -431,11 +424,11 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
                     // rows of the symmetric deviator (Voigt xx yy zz xy yz zx)
                     let sm = [[s[0], s[3], s[5]], [s[3], s[1], s[4]], [s[5], s[4], s[2]]];
                     for k in 0..8 {
-                        let j = st.base + off[k];
                         let gk = st.gs[k];
+                        let nd = unsafe { np.at(st.base + off[k]) };
                         for a in 0..3 {
                             let sg = sm[a][0] * gk[0] + sm[a][1] * gk[1] + sm[a][2] * gk[2];
-                            unsafe { f[a].add(j, pt * gk[a] - v * sg) };
+                            nd.f[a] += pt * gk[a] - v * sg;
                         }
                     }
                 }
@@ -449,42 +442,30 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
 /// acceleration; F/M' on wall-clipped components), `ub` = ū, `m` = a·ū = F·ū/M, and `mk`
 /// = M (the true mass, for `musl_floored_nodes`). At floored nodes u^{n+1} is provisional.
 pub fn update_nodes(n: &mut Nodes, dt: f64) {
-    let len = n.m.len();
-    let m = SyncPtr(n.m.as_mut_ptr());
-    let mkp = SyncPtr(n.mk.as_mut_ptr());
-    let clip = &n.clip;
-    let p: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(n.p[a].as_mut_ptr()));
-    let f: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(n.f[a].as_mut_ptr()));
-    let ub: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(n.ub[a].as_mut_ptr()));
-    (0..len.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
-        for j in c * CHUNK..((c + 1) * CHUNK).min(len) {
-            // SAFETY: disjoint chunks.
-            unsafe {
-                let mm = m.get(j);
-                if mm > 0.0 {
-                    let mkj = mkp.get(j);
-                    mkp.set(j, mm);
-                    let mut w = 0.0;
-                    for a in 0..3 {
-                        let fa = f[a].get(j);
-                        let kin = fa / mkj;
-                        let acc = if clip[j] & (1u8 << a) != 0 { kin } else { fa / mm };
-                        let u0 = ub[a].get(j);
-                        let bar = u0 + 0.5 * dt * kin;
-                        f[a].set(j, acc);
-                        p[a].set(j, u0 + dt * kin);
-                        ub[a].set(j, bar);
-                        w += acc * bar;
-                    }
-                    m.set(j, w);
-                } else {
-                    for a in 0..3 {
-                        f[a].set(j, 0.0);
-                        p[a].set(j, 0.0);
-                        ub[a].set(j, 0.0);
-                    }
-                    m.set(j, 0.0);
+    n.v.par_chunks_mut(CHUNK).zip(n.clip.par_chunks(CHUNK)).for_each(|(out, cl)| {
+        for (nd, &c) in out.iter_mut().zip(cl) {
+            let mm = nd.m;
+            if mm > 0.0 {
+                let mkj = nd.mk;
+                nd.mk = mm;
+                let mut w = 0.0;
+                for a in 0..3 {
+                    let fa = nd.f[a];
+                    let kin = fa / mkj;
+                    let acc = if c & (1u8 << a) != 0 { kin } else { fa / mm };
+                    let u0 = nd.ub[a];
+                    let bar = u0 + 0.5 * dt * kin;
+                    nd.f[a] = acc;
+                    nd.p[a] = u0 + dt * kin;
+                    nd.ub[a] = bar;
+                    w += acc * bar;
                 }
+                nd.m = w;
+            } else {
+                nd.f = [0.0; 3];
+                nd.p = [0.0; 3];
+                nd.ub = [0.0; 3];
+                nd.m = 0.0;
             }
         }
     });
@@ -500,17 +481,18 @@ pub fn flip_velocities(g: &Grid, parts: &mut Particles, n: &Nodes, dt: f64, pic:
     let x = &parts.x;
     let [u0, u1, u2] = &mut parts.u;
     let u: [SyncPtr; 3] = [SyncPtr(u0.as_mut_ptr()), SyncPtr(u1.as_mut_ptr()), SyncPtr(u2.as_mut_ptr())];
+    let v = &n.v;
     (0..len.div_ceil(CHUNK)).into_par_iter().for_each(|c| {
         for i in c * CHUNK..((c + 1) * CHUNK).min(len) {
             let st = stencil_inv(g, &inv, [x[0][i], x[1][i], x[2][i]]);
             let mut ug = [0.0; 3];
             let mut acc = [0.0; 3];
             for k in 0..8 {
-                let j = st.base + off[k];
+                let nd = &v[st.base + off[k]];
                 let s = st.s[k];
                 for a in 0..3 {
-                    ug[a] += s * n.p[a][j];
-                    acc[a] += s * n.f[a][j];
+                    ug[a] += s * nd.p[a];
+                    acc[a] += s * nd.f[a];
                 }
             }
             // SAFETY: every particle index belongs to exactly one chunk.
@@ -536,19 +518,18 @@ pub fn musl_floored_nodes(g: &Grid, parts: &Particles, cell_start: &[u32], n: &m
     }
     let open = |c: u8, a: usize| c & FLOORED != 0 && c & (1u8 << a) == 0;
     // ub := u^n (from ū and the provisional u^{n+1}), p := 0 on the open components
-    for a in 0..3 {
-        let (p, ub) = (&mut n.p[a], &mut n.ub[a]);
-        for j in 0..n.clip.len() {
-            if open(n.clip[j], a) {
-                ub[j] = 2.0 * ub[j] - p[j];
-                p[j] = 0.0;
+    for (nd, &c) in n.v.iter_mut().zip(&n.clip) {
+        for a in 0..3 {
+            if open(c, a) {
+                nd.ub[a] = 2.0 * nd.ub[a] - nd.p[a];
+                nd.p[a] = 0.0;
             }
         }
     }
     let off = corner_offsets(g);
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     let clip = &n.clip;
-    let p = [SyncPtr(n.p[0].as_mut_ptr()), SyncPtr(n.p[1].as_mut_ptr()), SyncPtr(n.p[2].as_mut_ptr())];
+    let np = NodePtr(n.v.as_mut_ptr());
     for_each_layer_coloured(g, cell_start, |r| {
         for i in r {
             let st = stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
@@ -559,40 +540,38 @@ pub fn musl_floored_nodes(g: &Grid, parts: &Particles, cell_start: &[u32], n: &m
                     continue;
                 }
                 let sm = st.s[k] * parts.mass[i];
+                // SAFETY: layer colouring makes node planes disjoint between threads.
+                let nd = unsafe { np.at(j) };
                 for a in 0..3 {
                     if open(cj, a) {
-                        // SAFETY: layer colouring makes node planes disjoint between threads.
-                        unsafe { p[a].add(j, sm * parts.u[a][i]) };
+                        nd.p[a] += sm * parts.u[a][i];
                     }
                 }
             }
         }
     });
-    {
-        let [p0, p1, p2] = &mut n.p;
-        fold_periodic_masked(g, &mut [p0, p1, p2], &n.clip);
-    }
-    for j in 0..n.clip.len() {
-        let cj = n.clip[j];
+    fold_periodic_masked(g, n);
+    for (nd, &cj) in n.v.iter_mut().zip(&n.clip) {
         if cj & FLOORED == 0 {
             continue;
         }
-        let mm = n.mk[j];
+        let mm = nd.mk;
         let mut w = 0.0;
         for a in 0..3 {
             if open(cj, a) {
-                let u1 = n.p[a][j] / mm;
-                n.p[a][j] = u1;
-                n.ub[a][j] = 0.5 * (n.ub[a][j] + u1);
+                let u1 = nd.p[a] / mm;
+                nd.p[a] = u1;
+                nd.ub[a] = 0.5 * (nd.ub[a] + u1);
             }
-            w += n.f[a][j] * n.ub[a][j];
+            w += nd.f[a] * nd.ub[a];
         }
-        n.m[j] = w;
+        nd.m = w;
     }
 }
 
-/// `fold_periodic` restricted to floored nodes (the only ones `musl_floored_nodes` fills).
-fn fold_periodic_masked(g: &Grid, fields: &mut [&mut Vec<f64>; 3], clip: &[u8]) {
+/// `fold_periodic` of the momentum restricted to floored nodes (the only ones
+/// `musl_floored_nodes` fills).
+fn fold_periodic_masked(g: &Grid, n: &mut Nodes) {
     let nn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
     for a in 0..3 {
         if g.boundary[a] != Boundary::Periodic {
@@ -608,13 +587,12 @@ fn fold_periodic_masked(g: &Grid, fields: &mut [&mut Vec<f64>; 3], clip: &[u8]) 
                 hi[a] = g.n[a];
                 let il = g.node_idx(lo[0], lo[1], lo[2]);
                 let ih = g.node_idx(hi[0], hi[1], hi[2]);
-                if clip[il] & FLOORED == 0 {
+                if n.clip[il] & FLOORED == 0 {
                     continue;
                 }
-                for v in fields.iter_mut() {
-                    let s = v[il] + v[ih];
-                    v[il] = s;
-                    v[ih] = s;
+                let (x, y) = n.v.split_at_mut(ih);
+                for k in 0..3 {
+                    both(&mut x[il].p[k], &mut y[0].p[k]);
                 }
             }
         }
@@ -643,15 +621,12 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
     let off = corner_offsets(g);
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     let len = parts.len();
-    let un: [&[f64]; 3] = [&n.p[0], &n.p[1], &n.p[2]];
-    let ubn: [&[f64]; 3] = [&n.ub[0], &n.ub[1], &n.ub[2]];
-    let wn: &[f64] = &n.m;
+    let v = &n.v;
     let x: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.x[a].as_mut_ptr()));
     let h: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.h[a].as_mut_ptr()));
     let rho = SyncPtr(parts.rho.as_mut_ptr());
     let e = SyncPtr(parts.e.as_mut_ptr());
     let up: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.u[a].as_mut_ptr()));
-    let an: [&[f64]; 3] = [&n.f[0], &n.f[1], &n.f[2]];
     let pr = &parts.p;
     let temp = &parts.temperature;
     let mats = &parts.material;
@@ -671,20 +646,20 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
                     let mut ug = [0.0; 3];
                     let mut w = 0.0;
                     for k in 0..8 {
-                        let j = st.base + off[k];
+                        let nd = &v[st.base + off[k]];
                         let s = st.s[k];
                         for a in 0..3 {
-                            ug[a] += s * un[a][j];
+                            ug[a] += s * nd.p[a];
                         }
-                        w += s * wn[j];
+                        w += s * nd.m;
                     }
                     if let Some(pic) = flip {
                         let mut acc = [0.0; 3];
                         for k in 0..8 {
-                            let j = st.base + off[k];
+                            let nd = &v[st.base + off[k]];
                             let s = st.s[k];
                             for a in 0..3 {
-                                acc[a] += s * an[a][j];
+                                acc[a] += s * nd.f[a];
                             }
                         }
                         for a in 0..3 {
@@ -692,8 +667,8 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
                             up[a].set(i, (1.0 - pic) * fl + pic * ug[a]);
                         }
                     }
-                    let l = gradient(&st, &off, &un);
-                    let lb = gradient(&st, &off, &ubn);
+                    let l = gradient(&st, &off, v, |nd| nd.p);
+                    let lb = gradient(&st, &off, v, |nd| nd.ub);
                     let r0 = rho.get(i);
                     let ptot = pr[i] + q[i];
                     // stress work σ:L̄ with σ = s − (p+q) I

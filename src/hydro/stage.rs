@@ -167,7 +167,7 @@ impl HydroStage {
     pub fn step(&mut self, grid: &Grid, parts: &mut Particles, dt: f64) -> Result<StepInfo, Violation> {
         let info = self.prepare(grid, parts);
         let n = &mut self.nodes;
-        if n.m.len() != grid.nodes() {
+        if n.len() != grid.nodes() {
             *n = Nodes::new(grid);
         }
         self.q.resize(parts.len(), 0.0);
@@ -175,18 +175,21 @@ impl HydroStage {
         clear_nodes(n);
         scatter_mass_momentum(grid, parts, &self.scratch.cell_start, n);
         let t1 = std::time::Instant::now();
-        {
-            let [p0, p1, p2] = &mut n.p;
-            fold_periodic(grid, &mut [&mut n.m, &mut n.mk, p0, p1, p2]);
-        }
-        kinematic_mass(grid, n, self.params.node_volume_floor);
-        wall_clip_momentum(grid, &mut n.p);
-        node_velocities(n);
+        fold_periodic(grid, &mut n.v, |a, b| {
+            both(&mut a.m, &mut b.m);
+            both(&mut a.mk, &mut b.mk);
+            for k in 0..3 {
+                both(&mut a.p[k], &mut b.p[k]);
+            }
+        });
+        wall_clip_momentum(grid, &mut n.v);
+        node_velocities(grid, n, self.params.node_volume_floor);
         scatter_force(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad);
-        {
-            let [f0, f1, f2] = &mut n.f;
-            fold_periodic(grid, &mut [f0, f1, f2]);
-        }
+        fold_periodic(grid, &mut n.v, |a, b| {
+            for k in 0..3 {
+                both(&mut a.f[k], &mut b.f[k]);
+            }
+        });
         wall_clip_force(grid, n, dt);
         let t2 = std::time::Instant::now();
         update_nodes(n, dt);
