@@ -87,6 +87,45 @@ fn spec_parses_and_expands() {
 }
 
 #[test]
+fn fixed_overrides_and_tied_paths() {
+    let text = r#"
+base = "scene.toml"
+[set]
+"target.domain.cell" = "0.8 mm"
+numerics.rays = 20000
+[[axis]]
+path = "beam.ions_per_bunch"
+values = [1e9, 1e10]
+[[axis]]
+path = "beam.x.sigma"
+also = ["beam.y.sigma"]
+values = ["1 mm", "2 mm", "3 mm"]
+[bisect]
+path = "beam.ions_per_bunch"
+low = 1e8
+high = 1e13
+"#;
+    let s = SweepSpec::from_toml_str(text, Path::new("."), "x").unwrap();
+    let cases = s.cases();
+    assert_eq!(cases.len(), 6);
+    let want = |c: &[(String, toml::Value)], p: &str| c.iter().find(|(q, _)| q == p).map(|(_, v)| v.to_string());
+    for c in cases.iter().chain(s.designs().iter()) {
+        assert_eq!(want(c, "target.domain.cell").as_deref(), Some("\"0.8 mm\""), "{c:?}");
+        assert_eq!(want(c, "numerics.rays").as_deref(), Some("20000"));
+        assert_eq!(want(c, "beam.x.sigma"), want(c, "beam.y.sigma"), "a round spot: {c:?}");
+    }
+    assert_eq!(want(&cases[4], "beam.y.sigma").as_deref(), Some("\"2 mm\""));
+    assert_eq!(s.designs().len(), 3);
+    for bad in [
+        "base = \"s\"\n[set]\na = 1\n[[axis]]\npath = \"a\"\nvalues = [1]\n",
+        "base = \"s\"\n[[axis]]\npath = \"a\"\nvalues = [1]\n[[axis]]\npath = \"b\"\nalso = [\"a\"]\nvalues = [1]\n",
+    ] {
+        let e = SweepSpec::from_toml_str(bad, Path::new("."), "x").unwrap_err();
+        assert!(e.contains("also swept") || e.contains("given twice"), "{e}");
+    }
+}
+
+#[test]
 fn bad_sweep_files_are_errors_with_all_problems() {
     let e = SweepSpec::from_toml_str(
         "base = \"s.toml\"\n[[axis]]\npath = \"a\"\nvalues = [1]\nstep = 2\n",
@@ -318,4 +357,26 @@ y = "beam.x.sigma"
     );
     assert!(csv.lines().nth(3).unwrap().contains(",copper,2 mm,elastic,"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every shipped sweep file parses and every case of it loads as a scene (run from the
+/// crate root, as the README's commands are).
+#[test]
+fn shipped_sweeps_load() {
+    let mut n = 0;
+    for e in std::fs::read_dir("targets").unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        if !(name.starts_with("sweep-") && name.ends_with(".toml")) {
+            continue;
+        }
+        // a relative path, as `fpic sweep targets/…` gets it (cargo runs tests in the root)
+        let rel = Path::new("targets").join(&name);
+        let s = SweepSpec::from_file(&rel).unwrap_or_else(|e| panic!("{name}: {e}"));
+        for o in s.cases().iter().chain(s.designs().iter()) {
+            fpic::cli::sweep::load_case(&s.base, Path::new("targets"), o).unwrap_or_else(|e| panic!("{name} {o:?}: {e}"));
+        }
+        n += 1;
+    }
+    assert!(n >= 2, "sweep files found: {n}");
 }

@@ -3,7 +3,7 @@
 use super::*;
 use crate::material::eos::{self, EosModel, FloorCounts, Floors};
 use crate::material::Material;
-use crate::particles::split_merge::{absorb_slivers, apply_walls, remap, remap_scatter, CellAcc, FastRemap, RemapScratch, RemapStats};
+use crate::particles::split_merge::{absorb_slivers, apply_walls, remap, remap_scatter, FastRemap, RemapScratch, RemapStats, RemapWindow};
 use crate::solver::stage::{DtLimit, FieldId, Stage, StageError, State};
 
 /// Numerical parameters of the hydro scheme (`[numerics]`).
@@ -89,8 +89,7 @@ pub struct HydroStage {
     nodes: Nodes,
     q: Vec<f64>,
     scratch: RemapScratch,
-    acc: CellAcc,
-    reach: Vec<[i16; 6]>,
+    window: RemapWindow,
     /// Wall-clock seconds spent in: remap, EOS, scatter mass/momentum, scatter force,
     /// node update, main step (cumulative; for profiling).
     pub timings: [f64; 6],
@@ -126,8 +125,7 @@ impl HydroStage {
             nodes: Nodes::new(grid),
             q: Vec::new(),
             scratch: RemapScratch::default(),
-            acc: CellAcc::default(),
-            reach: Vec::new(),
+            window: RemapWindow::default(),
             fallbacks: 0,
             timings: [0.0; 6],
             hook: None,
@@ -145,11 +143,13 @@ impl HydroStage {
     pub fn prepare(&mut self, grid: &Grid, parts: &mut Particles) -> StepInfo {
         let t0 = std::time::Instant::now();
         apply_walls(grid, parts);
-        let mut st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.reach, &mut self.acc) {
+        let mut st = match remap_scatter(grid, parts, &mut self.scratch.cell_start, &mut self.window) {
             FastRemap::Done(st) => st,
             FastRemap::Fallback => {
                 self.fallbacks += 1;
-                remap(grid, parts, &mut self.scratch)
+                let st = remap(grid, parts, &mut self.scratch);
+                self.scratch.release();
+                st
             }
         };
         st.merges += absorb_slivers(grid, parts, &mut self.scratch, self.params.sliver_fraction);
@@ -171,7 +171,7 @@ impl HydroStage {
     pub fn step(&mut self, grid: &Grid, parts: &mut Particles, dt: f64) -> Result<StepInfo, Violation> {
         let info = self.prepare(grid, parts);
         let n = &mut self.nodes;
-        if n.m.len() != grid.nodes() {
+        if n.len() != grid.nodes() {
             *n = Nodes::new(grid);
         }
         self.q.resize(parts.len(), 0.0);
@@ -179,26 +179,34 @@ impl HydroStage {
         clear_nodes(n);
         scatter_mass_momentum(grid, parts, &self.scratch.cell_start, n);
         let t1 = std::time::Instant::now();
-        {
-            let [p0, p1, p2] = &mut n.p;
-            fold_periodic(grid, &mut [&mut n.m, &mut n.mk, p0, p1, p2]);
-        }
-        kinematic_mass(grid, n, self.params.node_volume_floor);
-        wall_clip_momentum(grid, &mut n.p);
-        node_velocities(n);
+        fold_periodic(grid, &mut n.v, |a, b| {
+            both(&mut a.m, &mut b.m);
+            both(&mut a.mk, &mut b.mk);
+            for k in 0..3 {
+                both(&mut a.p[k], &mut b.p[k]);
+            }
+        });
+        wall_clip_momentum(grid, &mut n.v);
+        node_velocities(grid, n, self.params.node_volume_floor);
         scatter_force(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad);
-        {
-            let [f0, f1, f2] = &mut n.f;
-            fold_periodic(grid, &mut [f0, f1, f2]);
-        }
+        fold_periodic(grid, &mut n.v, |a, b| {
+            for k in 0..3 {
+                both(&mut a.f[k], &mut b.f[k]);
+            }
+        });
         wall_clip_force(grid, n, dt);
         let t2 = std::time::Instant::now();
         update_nodes(n, dt);
         let t3 = std::time::Instant::now();
         let hook = if parts.strength.is_some() { self.hook.as_deref() } else { None };
-        flip_velocities(grid, parts, n, dt, self.params.pic_fraction);
-        musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
-        let r = main_step(grid, parts, n, &self.q, dt, hook);
+        let pic = self.params.pic_fraction;
+        let r = if n.clip.par_iter().any(|&c| c & FLOORED != 0) {
+            flip_velocities(grid, parts, n, dt, pic);
+            musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
+            main_step(grid, parts, n, &self.q, dt, hook, None)
+        } else {
+            main_step(grid, parts, n, &self.q, dt, hook, Some(pic))
+        };
         let t4 = std::time::Instant::now();
         self.timings[2] += (t1 - t0).as_secs_f64();
         self.timings[3] += (t2 - t1).as_secs_f64();
@@ -250,7 +258,7 @@ impl HydroStage {
     /// Memory held by the stage and the particles, per cell (bytes).
     pub fn bytes_per_cell(&self, grid: &Grid, parts: &Particles) -> f64 {
         let pc = |p: &Particles| p.mass.capacity() * 8 * 15 + p.body.capacity() * 2 * 2;
-        let pb = pc(parts) + self.acc.bytes() + self.reach.capacity() * 12;
+        let pb = pc(parts) + self.window.bytes();
         let sb = self.scratch_bytes() + self.q.capacity() * 8;
         (pb + sb + self.nodes.bytes()) as f64 / grid.cells() as f64
     }
