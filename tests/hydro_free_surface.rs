@@ -117,15 +117,8 @@ fn check(r: &Run, what: &str) {
     );
     assert!(r.e_rel <= 1e-10, "{what}: energy {}", r.e_rel);
     assert!(r.mom_rel <= 1e-10, "{what}: momentum {}", r.mom_rel);
-    // merges conserve the volume centre (paper): when the merged particles differ in density
-    // (a parent that absorbed a sliver) the centre of mass moves by O(Δρ/ρ · sliver width);
-    // measured ≤ 2.4e-12 m on a 6 mm block, bounded here at 1e-9 of the block size
-    assert!(r.com_shift <= 6e-12, "{what}: centre of mass moved {}", r.com_shift);
-    // free-surface slivers thinner than sliver_fraction·Δx are absorbed by their parent, a
-    // threshold decision that round-off can tip differently on opposite faces: the shape is
-    // symmetric to that width (1e-6 m here), not to round-off
-    let sliver = fpic::hydro::HydroParams::default().sliver_fraction * grid().dx[0];
-    assert!(r.asym <= sliver, "{what}: asymmetric expansion {} > {sliver}", r.asym);
+    assert!(r.com_shift <= 1e-12, "{what}: centre of mass moved {}", r.com_shift);
+    assert!(r.asym <= 1e-12, "{what}: asymmetric expansion {}", r.asym);
     assert!(r.min_rho > 0.5, "{what}: density {}", r.min_rho);
     assert!(r.min_ei > 0.0, "{what}: internal energy {}", r.min_ei);
 }

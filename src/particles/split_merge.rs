@@ -1711,20 +1711,21 @@ impl Particles {
 /// Absorb free-surface slivers: a particle whose volume is below `fraction`·V_cell and which
 /// is alone of its (body, material) in its cell is merged into the heaviest particle of the
 /// same (body, material) in its parent's cell (one cell toward the face it touches along
-/// each thin axis) whose volume is at least that threshold: mass, momentum, total energy,
-/// volume and the centre of mass are exact (`merge_pair`, then the mass centre).
+/// each thin axis) whose volume is at least that threshold. Mass, momentum, total energy,
+/// volume and the centre of mass are exact; the parent's box grows along the slivers' thin
+/// axes (the cut is undone: the parent overhangs its cell by less than `fraction`·Δx, its
+/// centre stays inside, and the next remap cuts and absorbs the sliver again).
 ///
 /// Why: a body face on a cell face cuts, at every step of thermal expansion, slivers of
 /// width ε·Δx (ε down to 1e-9, and ε² at edges, ε³ at corners) into the empty cells outside.
 /// Alone there, a sliver is the only mass of its outer nodes, while the forces at those
 /// nodes include the ∇S terms of larger neighbours: its acceleration grows like 1/ε and
 /// slivers of tungsten were measured running away to 1e7 K within 1 µs (tungsten dump,
-/// 1 mm cells). Merged back, the parent keeps the sliver's matter inside its own cell (the
-/// box is refitted around the volume centre): a surface displacement below
-/// `fraction`·Δx is carried by the volume centre instead of by a new particle.
+/// 1 mm cells).
 ///
-/// Runs after the sort (uses and rebuilds `scratch.cell_start`); sequential in cell order,
-/// so the result does not depend on the thread count. Returns the number absorbed.
+/// Runs after the sort (uses and rebuilds `scratch.cell_start`); sequential, each parent
+/// takes its slivers in one update, so the result depends neither on the thread count nor
+/// on the order the slivers are found in. Returns the number absorbed.
 pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, fraction: f64) -> usize {
     if fraction <= 0.0 || p.is_empty() {
         return 0;
@@ -1735,7 +1736,8 @@ pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, f
     if cs.len() != nc + 1 {
         return 0;
     }
-    let mut absorbed = 0;
+    // pass 1: each sliver's parent (sliver, parent, share of its volume per thin axis)
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
     for c in 0..nc {
         let (s, e) = (cs[c] as usize, cs[c + 1] as usize);
         for i in s..e {
@@ -1761,31 +1763,99 @@ pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, f
                 continue;
             }
             let cn = g.idx(n[0] as usize, n[1] as usize, n[2] as usize);
-            let mut best: Option<(usize, usize)> = None;
+            let mut best: Option<usize> = None;
             for q in cs[cn] as usize..cs[cn + 1] as usize {
-                if p.mass[q] > 0.0 && p.body[q] == p.body[i] && p.material[q] == p.material[i] && p.volume(q) >= thr {
-                    if best.is_none_or(|(b, _)| p.mass[q] > p.mass[b]) {
-                        best = Some((q, cn));
-                    }
+                if p.mass[q] > 0.0 && p.body[q] == p.body[i] && p.material[q] == p.material[i] && p.volume(q) >= thr && best.is_none_or(|b| p.mass[q] > p.mass[b]) {
+                    best = Some(q);
                 }
             }
-            let Some((j, cn)) = best else { continue };
-            // the merged particle sits at the pair's centre of mass (so the centre of mass
-            // moves only with the momentum); its box is refitted inside the parent's cell
-            let (mi, mj) = (p.mass[i], p.mass[j]);
-            let xm: [f64; 3] = std::array::from_fn(|a| (mi * p.x[a][i] + mj * p.x[a][j]) / (mi + mj));
-            if cell_index(g, xm[0], xm[1], xm[2]) != cn {
-                continue;
+            if let Some(j) = best {
+                pairs.push((j as u32, i as u32));
             }
-            let [ni, nj, nk] = g.ijk(cn);
-            let lo = [g.origin[0] + ni as f64 * g.dx[0], g.origin[1] + nj as f64 * g.dx[1], g.origin[2] + nk as f64 * g.dx[2]];
-            let hi = [lo[0] + g.dx[0], lo[1] + g.dx[1], lo[2] + g.dx[2]];
-            merge_pair(p, j, i, lo, hi);
-            for a in 0..3 {
-                p.x[a][j] = xm[a];
-            }
-            absorbed += 1;
         }
+    }
+    // pass 2: each parent takes all its slivers at once (sums in sliver order), so the
+    // result does not depend on the order the slivers were found in: mass, momentum, total
+    // energy and volume are summed, the centre is the centre of mass, mass-weighted means
+    // for the other specific fields; the box grows along the slivers' thin axes (the cut is
+    // undone) and is then scaled to the exact summed volume
+    pairs.sort_unstable();
+    let mut absorbed = 0;
+    let mut k = 0;
+    while k < pairs.len() {
+        let j = pairs[k].0 as usize;
+        let mut end = k;
+        while end < pairs.len() && pairs[end].0 as usize == j {
+            end += 1;
+        }
+        let mj = p.mass[j];
+        let mut m = mj;
+        let mut mx: [f64; 3] = std::array::from_fn(|a| mj * p.x[a][j]);
+        let mut mu: [f64; 3] = std::array::from_fn(|a| mj * p.u[a][j]);
+        let mut me = mj * p.e[j];
+        let mut mt = mj * p.temperature[j];
+        let hj: [f64; 3] = std::array::from_fn(|a| p.h[a][j]);
+        let mut v = hj[0] * hj[1] * hj[2];
+        let mut grow = [0.0; 3];
+        for &(_, i) in &pairs[k..end] {
+            let i = i as usize;
+            let mi = p.mass[i];
+            m += mi;
+            for a in 0..3 {
+                mx[a] += mi * p.x[a][i];
+                mu[a] += mi * p.u[a][i];
+            }
+            me += mi * p.e[i];
+            mt += mi * p.temperature[i];
+            let vi = p.volume(i);
+            v += vi;
+            let thin: Vec<usize> = (0..3).filter(|&a| p.h[a][i] < 0.5 * g.dx[a]).collect();
+            for &a in &thin {
+                let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                grow[a] += vi / thin.len() as f64 / (hj[b] * hj[c]);
+            }
+        }
+        let mut h: [f64; 3] = std::array::from_fn(|a| hj[a] + grow[a]);
+        let f = (v / (h[0] * h[1] * h[2])).cbrt();
+        for a in 0..3 {
+            h[a] *= f;
+            p.h[a][j] = h[a];
+            p.x[a][j] = mx[a] / m;
+            p.u[a][j] = mu[a] / m;
+        }
+        if let Some(st) = p.strength.as_mut() {
+            for q in 0..6 {
+                let mut acc = mj * st.s[q][j];
+                for &(_, i) in &pairs[k..end] {
+                    acc += p.mass[i as usize] * st.s[q][i as usize];
+                }
+                st.s[q][j] = acc / m;
+            }
+            let mut acc = mj * st.eps_p[j];
+            for &(_, i) in &pairs[k..end] {
+                acc += p.mass[i as usize] * st.eps_p[i as usize];
+            }
+            st.eps_p[j] = acc / m;
+        }
+        if let Some(d) = p.damage.as_mut() {
+            let mut acc = mj * d.vp[j];
+            for &(_, i) in &pairs[k..end] {
+                let i = i as usize;
+                acc += p.mass[i] * d.vp[i];
+                d.sigma_max[j] = d.sigma_max[j].max(d.sigma_max[i]);
+                d.fractured[j] = d.fractured[j].max(d.fractured[i]);
+            }
+            d.vp[j] = acc / m;
+        }
+        p.e[j] = me / m;
+        p.temperature[j] = mt / m;
+        p.mass[j] = m;
+        p.rho[j] = m / v;
+        for &(_, i) in &pairs[k..end] {
+            p.mass[i as usize] = 0.0;
+        }
+        absorbed += end - k;
+        k = end;
     }
     if absorbed > 0 {
         // compact (order kept, so still sorted) and rebuild cell_start
