@@ -359,19 +359,7 @@ pub fn remap(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch) -> RemapSt
         }
     }
     if any_merge {
-        // compact (order kept, so still sorted) and rebuild cell_start
-        scratch.perm.clear();
-        scratch.perm.extend((0..p.len() as u32).filter(|&i| p.mass[i as usize] > 0.0));
-        let perm = std::mem::take(&mut scratch.perm);
-        apply_permutation(p, &perm, scratch);
-        scratch.perm = perm;
-        scratch.cell_start.iter_mut().for_each(|v| *v = 0);
-        for i in 0..p.len() {
-            scratch.cell_start[cell_index(g, p.x[0][i], p.x[1][i], p.x[2][i]) + 1] += 1;
-        }
-        for c in 0..nc {
-            scratch.cell_start[c + 1] += scratch.cell_start[c];
-        }
+        compact_sorted(g, p, scratch);
     }
     st
 }
@@ -1708,6 +1696,23 @@ impl Particles {
     }
 }
 
+/// Drop the zero-mass particles of a cell-sorted store (order kept, so still sorted) and
+/// rebuild `scratch.cell_start`.
+fn compact_sorted(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch) {
+    scratch.perm.clear();
+    scratch.perm.extend((0..p.len() as u32).filter(|&i| p.mass[i as usize] > 0.0));
+    let perm = std::mem::take(&mut scratch.perm);
+    apply_permutation(p, &perm, scratch);
+    scratch.perm = perm;
+    scratch.cell_start.iter_mut().for_each(|v| *v = 0);
+    for i in 0..p.len() {
+        scratch.cell_start[cell_index(g, p.x[0][i], p.x[1][i], p.x[2][i]) + 1] += 1;
+    }
+    for c in 0..g.cells() {
+        scratch.cell_start[c + 1] += scratch.cell_start[c];
+    }
+}
+
 /// Absorb free-surface slivers: a particle whose volume is below `fraction`·V_cell and which
 /// is alone of its (body, material) in its cell is merged into the heaviest particle of the
 /// same (body, material) in its parent's cell (one cell toward the face it touches along
@@ -1815,6 +1820,11 @@ pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, f
                 grow[a] += vi / thin.len() as f64 / (hj[b] * hj[c]);
             }
         }
+        // the parent must stay in its cell (the store stays sorted); else leave the group
+        if cell_index(g, mx[0] / m, mx[1] / m, mx[2] / m) != cell_index(g, p.x[0][j], p.x[1][j], p.x[2][j]) {
+            k = end;
+            continue;
+        }
         let mut h: [f64; 3] = std::array::from_fn(|a| hj[a] + grow[a]);
         let f = (v / (h[0] * h[1] * h[2])).cbrt();
         for a in 0..3 {
@@ -1858,19 +1868,7 @@ pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, f
         k = end;
     }
     if absorbed > 0 {
-        // compact (order kept, so still sorted) and rebuild cell_start
-        scratch.perm.clear();
-        scratch.perm.extend((0..p.len() as u32).filter(|&i| p.mass[i as usize] > 0.0));
-        let perm = std::mem::take(&mut scratch.perm);
-        apply_permutation(p, &perm, scratch);
-        scratch.perm = perm;
-        scratch.cell_start.iter_mut().for_each(|v| *v = 0);
-        for i in 0..p.len() {
-            scratch.cell_start[cell_index(g, p.x[0][i], p.x[1][i], p.x[2][i]) + 1] += 1;
-        }
-        for c in 0..nc {
-            scratch.cell_start[c + 1] += scratch.cell_start[c];
-        }
+        compact_sorted(g, p, scratch);
     }
     absorbed
 }
