@@ -58,18 +58,7 @@ fn fractured_particles_carry_no_tension_and_the_flag_follows_porosity() {
     assert!(p.p[0] < -1e8, "intact particle in tension: {}", p.p[0]);
     assert_eq!(p.p[1], 0.0);
     assert_eq!(p.p[2], 0.0);
-    let mut st = State {
-        grid: g.clone(),
-        materials: vec![al.clone()],
-        particles: p,
-        time: 0.0,
-        step: 0,
-        pulse: 0,
-        deposited_energy: 0.0,
-        escaped_energy: 0.0,
-        deposited_per_cell: None,
-        boundary_energy_loss: 0.0,
-    };
+    let mut st = State::at_rest(g.clone(), vec![al.clone()], p);
     DamageStage::new(&[al.clone()]).unwrap().run(&mut st, 1e-12).unwrap();
     let f = &st.particles.damage.as_ref().unwrap().fractured;
     assert_eq!(f, &vec![0, 1, 0]);

@@ -58,18 +58,7 @@ fn run_config(n: usize, steps: usize, solid: bool) -> Result<Timing, String> {
         p.damage = Some(DamageFields { vp: vec![vp0; np], sigma_max: vec![0.0; np], fractured: vec![0; np] });
         damage = Some(DamageStage::new(&mats)?);
     }
-    let mut st = State {
-        grid: g.clone(),
-        materials: mats,
-        particles: p,
-        time: 0.0,
-        step: 0,
-        pulse: 0,
-        deposited_energy: 0.0,
-        escaped_energy: 0.0,
-        deposited_per_cell: None,
-        boundary_energy_loss: 0.0,
-    };
+    let mut st = State::at_rest(g.clone(), mats, p);
     let mut damage_seconds = 0.0;
     let mut one = |st: &mut State, hydro: &mut HydroStage, damage: &mut Option<DamageStage>, timed: bool| -> Result<usize, String> {
         let (dt, _) = hydro.cfl_limit(&st.grid, &st.particles);

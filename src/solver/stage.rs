@@ -73,6 +73,13 @@ pub struct State {
     pub boundary_energy_loss: f64,
 }
 
+impl State {
+    /// A state at time zero, before any pulse: nothing deposited, escaped or lost.
+    pub fn at_rest(grid: Grid, materials: Vec<Material>, particles: Particles) -> State {
+        State { grid, materials, particles, time: 0.0, step: 0, pulse: 0, deposited_energy: 0.0, escaped_energy: 0.0, deposited_per_cell: None, boundary_energy_loss: 0.0 }
+    }
+}
+
 /// One piece of physics in the loop.
 pub trait Stage: Send {
     /// Short name, as in `[physics]`.

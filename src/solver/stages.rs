@@ -245,18 +245,7 @@ mod thermal_stage_tests {
                 }
             }
         }
-        State {
-            grid: g,
-            materials: vec![m],
-            particles: p,
-            time: 0.0,
-            step: 0,
-            pulse: 0,
-            deposited_energy: 0.0,
-            escaped_energy: 0.0,
-            deposited_per_cell: None,
-            boundary_energy_loss: 0.0,
-        }
+        State::at_rest(g, vec![m], p)
     }
 
     fn stage(st: &State) -> ThermalStage {

@@ -331,18 +331,7 @@ impl SolidRun {
             None
         };
         hydro.prepare(&grid, &mut p);
-        let st = State {
-            grid,
-            materials: mats,
-            particles: p,
-            time: 0.0,
-            step: 0,
-            pulse: 0,
-            deposited_energy: 0.0,
-            escaped_energy: 0.0,
-            deposited_per_cell: None,
-            boundary_energy_loss: 0.0,
-        };
+        let st = State::at_rest(grid, mats, p);
         Ok(SolidRun { st, hydro, damage, steps: 0, last_dt: 0.0 })
     }
 
