@@ -231,6 +231,40 @@ pub struct Numerics {
     /// `dynamic_pulses` and the last; the others deposit their energy and conduct it only
     /// (their stresses are not computed). Default 2.
     pub dynamic_pulses: usize,
+    /// Between pulses (when strength runs): `Auto` brings the target to quasi-static
+    /// equilibrium with its temperature field by damped dynamic relaxation
+    /// (`solver::relax`) after every simulated pulse and before the next simulated one;
+    /// `Off` only lets each particle expand freely to zero pressure. Default `Auto`.
+    #[serde(default)]
+    pub quasi_static: QuasiStaticMode,
+    /// Velocity damping time τ_d of the relaxation (s); None: T_0/(4π) with T_0 = 2L/c_L
+    /// of the largest body extent L at its longitudinal elastic speed.
+    #[serde(default)]
+    pub damping_time: Option<f64>,
+    /// The relaxation ends when the kinetic energy is below this fraction of its peak
+    /// (default 1e-6).
+    #[serde(default = "default_quasi_static_tolerance")]
+    pub quasi_static_tolerance: f64,
+    /// Step cap of one relaxation; reaching it is reported (default 20000).
+    #[serde(default = "default_quasi_static_max_steps")]
+    pub quasi_static_max_steps: usize,
+}
+
+fn default_quasi_static_tolerance() -> f64 {
+    1e-6
+}
+
+fn default_quasi_static_max_steps() -> usize {
+    20000
+}
+
+/// `numerics.quasi_static`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QuasiStaticMode {
+    #[default]
+    Auto,
+    Off,
 }
 
 /// What to write (`[output]`).

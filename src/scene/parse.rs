@@ -1015,7 +1015,7 @@ fn sub_or_empty<'a>(ctx: &Ctx<'a>, root: &Tab<'a>, key: &str) -> Option<Tab<'a>>
 
 fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
     let t = sub_or_empty(ctx, root, "numerics")?;
-    ctx.check_keys(&t, &["cfl", "end_time", "rays", "resolution", "q_linear", "q_quadratic", "max_retries", "ringdown_fraction", "steady_tolerance", "thermal_steps", "dynamic_pulses"]);
+    ctx.check_keys(&t, &["cfl", "end_time", "rays", "resolution", "q_linear", "q_quadratic", "max_retries", "ringdown_fraction", "steady_tolerance", "thermal_steps", "dynamic_pulses", "quasi_static", "damping_time", "quasi_static_tolerance", "quasi_static_max_steps"]);
     let cfl = ctx.opt(&t, "cfl", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(0.4);
     if cfl > 1.0 {
         ctx.error(ctx.get(&t, "cfl").unwrap(), format!("`numerics.cfl`: must not exceed 1 (explicit stability), got {cfl}"));
@@ -1023,6 +1023,21 @@ fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
     let rays = ctx.opt(&t, "rays", |v, p| ctx.count(v, p));
     if rays == Some(0) {
         ctx.error(ctx.get(&t, "rays").unwrap(), "`numerics.rays`: must be at least 1");
+    }
+    let quasi_static = match ctx.get(&t, "quasi_static") {
+        None => QuasiStaticMode::Auto,
+        Some(v) => match ctx.choice(v, "numerics.quasi_static", &["auto", "off"]).as_deref() {
+            Some("off") => QuasiStaticMode::Off,
+            _ => QuasiStaticMode::Auto,
+        },
+    };
+    let quasi_static_tolerance = ctx.opt(&t, "quasi_static_tolerance", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(1e-6);
+    if quasi_static_tolerance >= 1.0 {
+        ctx.error(ctx.get(&t, "quasi_static_tolerance").unwrap(), format!("`numerics.quasi_static_tolerance`: a fraction of the peak kinetic energy, must be below 1, got {quasi_static_tolerance}"));
+    }
+    let quasi_static_max_steps = ctx.opt(&t, "quasi_static_max_steps", |v, p| ctx.count(v, p)).unwrap_or(20000);
+    if quasi_static_max_steps == 0 {
+        ctx.error(ctx.get(&t, "quasi_static_max_steps").unwrap(), "`numerics.quasi_static_max_steps`: must be at least 1");
     }
     Some(Numerics {
         cfl,
@@ -1036,6 +1051,10 @@ fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
         steady_tolerance: ctx.opt(&t, "steady_tolerance", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(1e-3),
         thermal_steps: ctx.opt(&t, "thermal_steps", |v, p| ctx.count(v, p)).unwrap_or(20).max(1),
         dynamic_pulses: ctx.opt(&t, "dynamic_pulses", |v, p| ctx.count(v, p)).unwrap_or(2),
+        quasi_static,
+        damping_time: ctx.opt(&t, "damping_time", |v, p| ctx.positive(v, TIME, p)),
+        quasi_static_tolerance,
+        quasi_static_max_steps,
     })
 }
 

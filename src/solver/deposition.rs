@@ -160,10 +160,17 @@ impl DepositionStage {
         }
     }
 
+    /// How close to the bunch's end (s) counts as its end: 1e-12 of the window, and a few
+    /// round-offs of the clock (after a long period `time − t_pulse` cannot come closer
+    /// than the clock's ulp, and a remaining step below it would not advance the clock).
+    fn end_slack(&self, time: f64) -> f64 {
+        1e-12 * self.window.1 + 4.0 * f64::EPSILON * time.abs()
+    }
+
     pub fn dt_limit(&self, st: &State) -> Option<DtLimit> {
         let t = st.time - self.t_pulse;
         let (a, b) = self.window;
-        if t >= b * (1.0 - 1e-12) {
+        if t >= b - self.end_slack(st.time) {
             return None;
         }
         // at least 8 steps per bunch duration (FWHM for Gaussian): the power is resolved
@@ -175,7 +182,7 @@ impl DepositionStage {
     pub fn run(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
         let (t0, t1) = (st.time - self.t_pulse, st.time + dt - self.t_pulse);
         let end = self.window.1;
-        let f1 = if t1 >= end * (1.0 - 1e-12) { 1.0 } else { self.bunch.cumulative(t1) };
+        let f1 = if t1 >= end - self.end_slack(st.time + dt) { 1.0 } else { self.bunch.cumulative(t1) };
         let f = f1 - self.bunch.cumulative(t0);
         if f <= 0.0 {
             return Ok(());

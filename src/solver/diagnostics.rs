@@ -150,6 +150,9 @@ pub struct PulsePeaks {
     pub extrapolated: bool,
     /// True if this pulse's dynamic phase (stress waves) was simulated.
     pub dynamic: bool,
+    /// The quasi-static relaxation after the pulse's cooling, if one ran.
+    #[serde(default)]
+    pub relaxation: Option<super::relax::Relaxation>,
 }
 
 /// Global peaks for verdict.json.

@@ -5,6 +5,7 @@ pub mod deposition;
 pub mod diagnostics;
 pub mod init;
 pub mod plan;
+pub mod relax;
 pub mod run;
 pub mod stage;
 pub mod stages;
@@ -27,6 +28,7 @@ pub fn verdict_doc(
     pk: &diagnostics::Peaks,
     pulses: &[diagnostics::PulsePeaks],
     deposited: f64,
+    damped: f64,
     balance: f64,
     grid: &Grid,
     steps: u64,
@@ -68,6 +70,10 @@ pub fn verdict_doc(
     if let Some(o) = j.as_object_mut() {
         let reasons: BTreeMap<String, String> = plan.decisions.iter().map(|d| (d.module.to_string(), d.reason.clone())).collect();
         o.insert("module_reasons".into(), serde_json::to_value(reasons).unwrap());
+        if let Some(e) = o.get_mut("energy").and_then(|e| e.as_object_mut()) {
+            // kinetic energy the between-pulse relaxations damped away (in the balance)
+            e.insert("damped_kinetic_J".into(), damped.into());
+        }
         if let Some(arr) = o.get_mut("criteria").and_then(|c| c.as_array_mut()) {
             for c in arr.iter_mut() {
                 let kind: Option<verdict::CriterionKind> = c.get("kind").and_then(|k| serde_json::from_value(k.clone()).ok());
@@ -89,6 +95,9 @@ pub fn verdict_doc(
                     m.insert("dynamic".into(), p.dynamic.into());
                     m.insert("end_mean_temperature_K".into(), p.end_mean_temperature_K.into());
                     m.insert("residual_von_mises_Pa".into(), p.residual_von_mises_Pa.into());
+                    if let Some(r) = &p.relaxation {
+                        m.insert("relaxation".into(), serde_json::to_value(r).unwrap_or_default());
+                    }
                 }
             }
         }

@@ -4,6 +4,7 @@
 //! dt, tracks histories, peaks and criteria, and assembles the [`Results`].
 
 use super::diagnostics::{derive, CriteriaTracker, Peaks, PulsePeaks};
+use super::relax;
 use super::stage::{DtLimit, Stage, StageError, State};
 use super::transfer;
 use super::{init, Plan};
@@ -40,26 +41,50 @@ pub struct Estimate {
     pub ray_note: String,
 }
 
+/// Sound speed of a body's material at its initial state (m/s): the longitudinal elastic
+/// speed sqrt((K + 4G/3)/ρ) when the material has strength, if larger than the EOS's.
+fn body_sound_speed(s: &Scene, eos: &[EosModel], b: &crate::scene::Body) -> f64 {
+    let m = &s.target.materials[b.material_index];
+    let rho = b.initial.density.unwrap_or(m.density);
+    let e = init::energy_for_temperature(&eos[b.material_index], rho, b.initial.temperature);
+    let mut cc = eos[b.material_index].eval(rho, e).c;
+    if m.strength.is_some() {
+        let k = m.bulk_at(b.initial.temperature);
+        let g = m.shear_at(b.initial.temperature);
+        if k > 0.0 {
+            cc = cc.max(((k + 4.0 * g / 3.0) / rho).sqrt());
+        }
+    }
+    cc
+}
+
 /// Largest sound speed of the scene's materials at their initial state (m/s).
 fn max_sound_speed(s: &Scene, eos: &[EosModel]) -> f64 {
     let mut c = 1.0f64;
     for b in &s.target.bodies {
-        let m = &s.target.materials[b.material_index];
-        let rho = b.initial.density.unwrap_or(m.density);
-        let e = init::energy_for_temperature(&eos[b.material_index], rho, b.initial.temperature);
-        let mut cc = eos[b.material_index].eval(rho, e).c;
-        if m.strength.is_some() {
-            // longitudinal elastic speed sqrt((K + 4G/3)/ρ) when strength runs
-            let k = m.bulk_at(b.initial.temperature);
-            let g = m.shear_at(b.initial.temperature);
-            if k > 0.0 {
-                cc = cc.max(((k + 4.0 * g / 3.0) / rho).sqrt());
-            }
-        }
         let u = b.initial.velocity;
-        c = c.max(cc + (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt());
+        c = c.max(body_sound_speed(s, eos, b) + (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt());
     }
     c
+}
+
+/// The between-pulse relaxation of a scene (`numerics.quasi_static` and its keys): the
+/// damping time is `numerics.damping_time`, else the largest over the bodies of
+/// [`relax::default_damping_time`] for the body's largest extent and sound speed.
+pub fn quasi_static_params(s: &Scene, eos: &[EosModel]) -> relax::QuasiStatic {
+    let tau = s.numerics.damping_time.unwrap_or_else(|| {
+        let mut tau = 0.0f64;
+        for b in &s.target.bodies {
+            let (lo, hi) = b.shape.bounds();
+            let ext = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f64::max);
+            let c = body_sound_speed(s, eos, b);
+            if c > 0.0 && ext.is_finite() {
+                tau = tau.max(relax::default_damping_time(ext, c));
+            }
+        }
+        tau
+    });
+    relax::QuasiStatic { damping_time: tau, tolerance: s.numerics.quasi_static_tolerance, max_steps: s.numerics.quasi_static_max_steps, max_retries: s.numerics.max_retries }
 }
 
 /// Length of the dynamic phase of a pulse (s): `numerics.end_time`, else the bunch plus
@@ -120,6 +145,9 @@ struct Book {
     peak_maps: Vec<PeakMap>,
     ke_peak: f64,
     initial_energy: f64,
+    /// Kinetic energy removed by the between-pulse relaxations so far (J).
+    #[serde(default)]
+    damped_energy: f64,
 }
 
 /// Σ m e over particles (J) and Σ ½ m u² (J).
@@ -187,6 +215,9 @@ fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], cm: Option<&tran
         row.push(por);
     }
     row.extend([ke, tot, st.deposited_energy]);
+    if book.history.columns.iter().any(|c| c == "damped_energy_J") {
+        row.push(book.damped_energy);
+    }
     // probes: the particle nearest to the probe's cell centre
     for pc in &book.probe_cells {
         let i = pc.and_then(|c| nearest_particle(st, c));
@@ -264,7 +295,7 @@ fn nearest_particle(st: &State, c: [usize; 3]) -> Option<usize> {
     best.1
 }
 
-fn history_columns(s: &Scene, plan: &Plan) -> Vec<String> {
+fn history_columns(s: &Scene, plan: &Plan, relaxes: bool) -> Vec<String> {
     let mut c = vec!["time_s".to_string(), "max_temperature_K".into(), "max_pressure_Pa".into()];
     if plan.strength {
         c.push("max_von_mises_Pa".into());
@@ -274,6 +305,9 @@ fn history_columns(s: &Scene, plan: &Plan) -> Vec<String> {
         c.push("max_porosity".into());
     }
     c.extend(["kinetic_energy_J".to_string(), "total_energy_J".into(), "deposited_energy_J".into()]);
+    if relaxes {
+        c.push("damped_energy_J".into());
+    }
     for pr in &s.target.probes {
         c.push(format!("{}.temperature_K", pr.name));
         c.push(format!("{}.pressure_Pa", pr.name));
@@ -456,6 +490,9 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         dynamic.push(super::stages::damage(s)?);
     }
     let mut thermal = if plan.thermal { Some(super::stages::ThermalStage::new(s)?) } else { None };
+    let n_pulses = s.beam.as_ref().map(|b| b.pulses.count).unwrap_or(1);
+    // between pulses: quasi-static relaxation when there is strength to hold residual stress
+    let quasi_static = (plan.hydro && plan.strength && s.numerics.quasi_static == crate::scene::QuasiStaticMode::Auto).then(|| quasi_static_params(s, &eos));
     for (stg, c) in dynamic.iter_mut().zip(caches) {
         stg.set_cache(c);
     }
@@ -465,7 +502,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         None => {
             let (e0, _) = energies(&st.particles);
             let mut b = Book {
-                history: History { columns: history_columns(s, &plan), rows: vec![] },
+                history: History { columns: history_columns(s, &plan, quasi_static.is_some() && n_pulses > 1), rows: vec![] },
                 probe_cells: s.target.probes.iter().map(|p| grid.cell_of(p.at)).collect(),
                 dt_history: vec![],
                 peaks: Peaks::default(),
@@ -475,6 +512,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 peak_maps: vec![],
                 ke_peak: 0.0,
                 initial_energy: e0,
+                damped_energy: 0.0,
             };
             let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
             record(&mut b, s, &st, &melt, Some(&cm));
@@ -482,7 +520,6 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         }
     };
     book.criteria.attach(s);
-    let n_pulses = s.beam.as_ref().map(|b| b.pulses.count).unwrap_or(1);
     let period = s.beam.as_ref().map(|b| b.pulses.period).unwrap_or(end_time);
     let est_steps = (end_time / (if plan.hydro { s.numerics.cfl * grid.dx.iter().cloned().fold(f64::INFINITY, f64::min) / c_max } else { end_time / 8.0 })).ceil() as u64 + 8;
     let bar = progress_bar(opts.progress, est_steps * n_pulses as u64);
@@ -669,28 +706,49 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             }
         }
         book.pulse.phase_time_s = phase_wall.elapsed().as_secs_f64();
-        // cooling to the next pulse
+        // cooling to the next pulse, then the matter is brought to rest in equilibrium
+        // with its new temperature field
         if k + 1 < n_pulses {
+            let t_next = t_pulse + period;
             if let Some(th) = thermal.as_mut() {
-                let t_next = t_pulse + period;
                 let dur = t_next - st.time;
                 th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?;
-                st.time = t_next;
-                // waves have died out between pulses: the matter is at rest; the
-                // specific total energy is kept, so their kinetic energy became heat
-                for a in 0..3 {
-                    for v in st.particles.u[a].iter_mut() {
-                        *v = 0.0;
+            }
+            st.time = t_next;
+            if plan.hydro {
+                // quasi-static relaxation after a simulated pulse and before the next
+                // simulated one; between two deposition-only pulses (whose stresses are
+                // not computed) and without strength the free expansion
+                let next_dynamic = k + 1 < s.numerics.dynamic_pulses || k + 2 == n_pulses;
+                match &quasi_static {
+                    Some(q) if dynamic_pulse || next_dynamic => {
+                        let mut stages: Vec<&mut dyn Stage> = dynamic.iter_mut().map(|b| b.as_mut() as &mut dyn Stage).collect();
+                        let r = relax::relax(&mut st, &mut stages, q)?;
+                        book.damped_energy += r.damped_energy_J;
+                        book.pulse.relaxation = Some(r);
+                    }
+                    _ => {
+                        // the specific total energy is kept: the kinetic energy of the
+                        // waves left becomes heat
+                        for a in 0..3 {
+                            for v in st.particles.u[a].iter_mut() {
+                                *v = 0.0;
+                            }
+                        }
+                        relax_to_zero_pressure(&mut st, &eos);
                     }
                 }
-                if plan.hydro {
-                    relax_to_zero_pressure(&mut st, &eos);
-                }
+            }
+            if thermal.is_some() || plan.hydro {
                 refresh_eos(&mut st, &eos, &mut melt);
                 cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
                 record(&mut book, s, &st, &melt, Some(&cm));
-            } else {
-                st.time = t_pulse + period;
+                // snapshots asked for after the first dynamic phase: the state at the
+                // second pulse's start
+                while k == 0 && s.output.snapshots.get(prog.next_snap).is_some_and(|&ts| ts <= t_next * (1.0 + 1e-12)) {
+                    snapshots.push(Snapshot { time: st.time, fields: fields_of(s, &plan, &st, &cm) });
+                    prog.next_snap += 1;
+                }
             }
         }
         book.pulse.end_mean_temperature_K = mean_temperature(&st);
@@ -754,11 +812,11 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     let fields = fields_of(s, &plan, &st, &cm);
     let runtime = prog.wall_before + wall.elapsed().as_secs_f64();
     let (e_end, _) = energies(&st.particles);
-    let balance = (e_end - book.initial_energy - st.deposited_energy + st.boundary_energy_loss) / (book.initial_energy.abs() + st.deposited_energy).max(1e-300);
+    let balance = (e_end - book.initial_energy - st.deposited_energy + st.boundary_energy_loss + book.damped_energy) / (book.initial_energy.abs() + st.deposited_energy).max(1e-300);
     let threads = rayon::current_num_threads();
     let peak_specific = st.deposited_per_cell.as_ref().map(|d| d.iter().cloned().fold(0.0f64, f64::max));
     book.peaks.specific_energy = peak_specific.unwrap_or(0.0);
-    let verdict = super::verdict_doc(s, &plan, &book.criteria, &book.peaks, &book.pulses, st.deposited_energy, balance, &grid, st.step, runtime, threads, steady_from);
+    let verdict = super::verdict_doc(s, &plan, &book.criteria, &book.peaks, &book.pulses, st.deposited_energy, book.damped_energy, balance, &grid, st.step, runtime, threads, steady_from);
     let provenance = Provenance {
         fpic_version: env!("CARGO_PKG_VERSION").into(),
         git_hash: env!("FPIC_GIT_HASH").into(),
@@ -789,11 +847,12 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     Ok(RunOutcome { results, verdict, observations })
 }
 
-/// Quasi-static thermal expansion between pulses: each condensed particle takes the density
-/// at which its EOS pressure vanishes at its energy (free thermal expansion or
-/// contraction after cooling), its box scaled isotropically to keep its mass; the stress
-/// deviator and plastic strain are kept. Residual stress from the incompatibility of the
-/// thermal strain field is not computed (that needs a quasi-static solve).
+/// Free thermal expansion between pulses (`numerics.quasi_static = "off"`, no strength,
+/// or between two deposition-only pulses): each condensed particle takes the density at
+/// which its EOS pressure vanishes at its energy (expansion or contraction after cooling),
+/// its box scaled isotropically to keep its mass; the stress deviator and plastic strain
+/// are kept. Exact for fluids at rest; for solids it leaves out the residual stress of an
+/// incompatible thermal strain field, which [`relax::relax`] computes.
 fn relax_to_zero_pressure(st: &mut State, eos: &[EosModel]) {
     use rayon::prelude::*;
     let p = &mut st.particles;

@@ -281,6 +281,7 @@ use crate::material::Material;
 use crate::particles::init::{fill, CellInit};
 use crate::particles::{DamageFields, Particles, StrengthFields};
 use crate::solver::stage::{Stage, State};
+use crate::solver::relax::{default_damping_time, relax, QuasiStatic};
 use crate::solver::stages::{DamageStage, StrengthHook};
 use std::time::Instant;
 
@@ -755,10 +756,10 @@ pub fn gaussian_cylinder_peak_hoop_finite(b_over_sigma: f64) -> (f64, f64) {
 /// (b = 10 mm, constant Cp, elastic) heated instantaneously at constant volume to
 /// T = 300 K + T0 exp(−r²/2σ²), T0 = 50 K, σ = 1 mm, in plane strain (one periodic cell
 /// along the axis), free outer surface; 44·2^level cells over 22 mm. The waves are damped
-/// by du/dt = −u/τ_d, τ_d = 1 μs (the removed kinetic energy leaves the system, the
-/// internal energy and so the thermal strains are untouched), read at 25 μs = 25 τ_d: the
-/// slowest (fundamental radial) mode, period 2b/c_L ≈ 7.7 μs, decays as e^{−t/2τ_d}, to
-/// 4e-6 of its start. Reference: [`gaussian_cylinder`] with the finite b, with the moduli
+/// out by the solver's between-pulse relaxation ([`crate::solver::relax`]: du/dt = −u/τ_d,
+/// the removed kinetic energy leaves the system, the internal energy and so the thermal
+/// strains are untouched) with its default τ_d = T_0/(4π), T_0 = 2·2b/c_L ≈ 15 μs for the
+/// diameter 2b, until the kinetic energy is below 1e-6 of its peak. Reference: [`gaussian_cylinder`] with the finite b, with the moduli
 /// the scheme uses (K = ρ0 c0² of the EOS, G of the strength model: E = 9KG/(3K + G),
 /// ν = (3K − 2G)/(2(3K + G))) and the expansion the EOS implies, α = Γ0 ρ0 Cp/(3K), so that
 /// αE T0/(1−ν) = Γ0 ρ0 Cp T0 (1 − 2ν)/(1 − ν). Metrics: centre σ_xx, σ_yy (mean of the 4
@@ -792,19 +793,12 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
     let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
     let alpha = gamma0 * rho0 * cp / (3.0 * kb);
     let unit = alpha * e_mod * t0 / (1.0 - nu);
-    let tau_d = 1e-6;
-    run.run_to(25e-6, 1_000_000, |r| {
-        let p = &mut r.st.particles;
-        let dt = r.last_dt;
-        let f = (-dt / tau_d).exp();
-        for i in 0..p.len() {
-            let u2 = p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2);
-            for a in 0..3 {
-                p.u[a][i] *= f;
-            }
-            p.e[i] -= 0.5 * u2 * (1.0 - f * f);
-        }
-    })?;
+    let q = QuasiStatic { damping_time: default_damping_time(2.0 * b, longitudinal_wave_speed(kb, gm, rho0)), tolerance: 1e-6, max_steps: 100_000, max_retries: 8 };
+    let r = relax(&mut run.st, &mut [&mut run.hydro as &mut dyn Stage], &q)?;
+    if !r.converged {
+        return Err(format!("solid-heated-cylinder: the relaxation did not converge in {} steps (kinetic energy {:.1e} of its peak)", r.steps, r.final_ke_ratio));
+    }
+    run.steps += r.steps;
     let g2 = run.st.grid.clone();
     run.hydro.prepare(&g2, &mut run.st.particles);
     let p = run.p();
