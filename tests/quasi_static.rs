@@ -3,7 +3,8 @@
 //! snapshot (`output.snapshots` past the first dynamic phase).
 //!
 //! 1. The Gaussian-heated graphite cylinder of validation/solid-heated-cylinder (plane
-//!    strain, free outer surface, no conduction): after the first bunch and the relaxation,
+//!    strain, free outer surface, no conduction; radius 5σ here, Δx = σ/4): after the
+//!    first bunch and the relaxation,
 //!    the centre stress −αE T0/(2(1−ν)) and the peak hoop stress 0.109 αE T0/(1−ν) (finite
 //!    radius form, `validate::solid::gaussian_cylinder`) within 5 %, T0 fitted to the
 //!    deposited temperature field.
@@ -61,7 +62,15 @@ fn heated_cylinder_between_pulses_matches_the_quasi_static_solution() {
     let period = 1e-3;
     let s = scene(
         "validation/solid-heated-cylinder/scene.toml",
-        &["target.domain.cell=\"0.5 mm\"", "beam.pulses.count=2", "beam.pulses.period=\"1 ms\"", "numerics.end_time=\"1 us\"", "output.snapshots=[\"0.5 ms\"]"],
+        &[
+            "target.domain.min=[\"-5.5 mm\", \"-5.5 mm\", \"0 mm\"]",
+            "target.domain.max=[\"5.5 mm\", \"5.5 mm\", \"0.5 mm\"]",
+            "target.body.0.shape={ type = \"cylinder\", axis = \"z\", base = [\"0 mm\", \"0 mm\", \"0 mm\"], radius = \"5 mm\", length = \"0.5 mm\" }",
+            "beam.pulses.count=2",
+            "beam.pulses.period=\"1 ms\"",
+            "numerics.end_time=\"0.5 us\"",
+            "output.snapshots=[\"0.5 ms\"]",
+        ],
     );
     let out = run(&s, &RunOptions::default()).unwrap();
     let snap = relaxed(&out, period);
@@ -77,7 +86,7 @@ fn heated_cylinder_between_pulses_matches_the_quasi_static_solution() {
     let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
     let fpic::material::Prop::Const(cp) = m.heat_capacity else { panic!("constant Cp expected") };
     let alpha = gamma0 * rho0 * cp / (3.0 * kb);
-    let (sig, b) = (1e-3, 10e-3);
+    let (sig, b) = (1e-3, 5e-3);
     // T0: least squares of the cell temperature rise against exp(−r²/2σ²) within 3σ
     let (mut num, mut den) = (0.0, 0.0);
     for c in 0..g.cells() {
@@ -187,6 +196,7 @@ fn uniformly_heated_free_body_relaxes_stress_free() {
     }
     eprintln!("initial pressure {p0:.4e} Pa; relaxed: max von Mises {vm_max:.3e} Pa ({:.2e} p0), max |mean stress| {p_max:.3e} Pa ({:.2e} p0)", vm_max / p0, p_max / p0);
     assert!(p0 > 1e6, "initial thermal pressure {p0} Pa");
+    // the relaxation leaves ~1e-4 of the out-of-balance displacement (tolerance 1e-8)
     assert!(vm_max < 1e-3 * p0, "residual von Mises {vm_max} Pa");
     assert!(p_max < 1e-3 * p0, "residual mean stress {p_max} Pa");
     check_energy(&out);

@@ -242,7 +242,7 @@ pub struct Numerics {
     #[serde(default)]
     pub damping_time: Option<f64>,
     /// The relaxation ends when the kinetic energy is below this fraction of its peak
-    /// (default 1e-6).
+    /// (default 1e-8: the out-of-balance displacement falls to 1e-4 of its start).
     #[serde(default = "default_quasi_static_tolerance")]
     pub quasi_static_tolerance: f64,
     /// Step cap of one relaxation; reaching it is reported (default 20000).
@@ -251,7 +251,7 @@ pub struct Numerics {
 }
 
 fn default_quasi_static_tolerance() -> f64 {
-    1e-6
+    1e-8
 }
 
 fn default_quasi_static_max_steps() -> usize {

@@ -1031,7 +1031,7 @@ fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
             _ => QuasiStaticMode::Auto,
         },
     };
-    let quasi_static_tolerance = ctx.opt(&t, "quasi_static_tolerance", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(1e-6);
+    let quasi_static_tolerance = ctx.opt(&t, "quasi_static_tolerance", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(1e-8);
     if quasi_static_tolerance >= 1.0 {
         ctx.error(ctx.get(&t, "quasi_static_tolerance").unwrap(), format!("`numerics.quasi_static_tolerance`: a fraction of the peak kinetic energy, must be below 1, got {quasi_static_tolerance}"));
     }

@@ -16,8 +16,8 @@
 //! slower than T_0 (bending of a slender body) are overdamped and converge more slowly.
 //!
 //! Equilibrium criterion: the kinetic energy, once the pseudo-time passed τ_d, below
-//! `tolerance` × its peak during this relaxation (KE ∝ amplitude², so 1e-6 leaves 1e-3 of
-//! the out-of-balance displacement), or its peak below 1e-15 of Σ m|e| (nothing to relax,
+//! `tolerance` × its peak during this relaxation (KE ∝ amplitude², so the default 1e-8
+//! leaves 1e-4 of the out-of-balance displacement), or its peak below 1e-15 of Σ m|e| (nothing to relax,
 //! round-off); or the step cap, reported as not converged.
 
 use super::stage::{Stage, StageError, State};

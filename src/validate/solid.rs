@@ -759,7 +759,7 @@ pub fn gaussian_cylinder_peak_hoop_finite(b_over_sigma: f64) -> (f64, f64) {
 /// out by the solver's between-pulse relaxation ([`crate::solver::relax`]: du/dt = −u/τ_d,
 /// the removed kinetic energy leaves the system, the internal energy and so the thermal
 /// strains are untouched) with its default τ_d = T_0/(4π), T_0 = 2·2b/c_L ≈ 15 μs for the
-/// diameter 2b, until the kinetic energy is below 1e-6 of its peak. Reference: [`gaussian_cylinder`] with the finite b, with the moduli
+/// diameter 2b, until the kinetic energy is below 1e-8 of its peak. Reference: [`gaussian_cylinder`] with the finite b, with the moduli
 /// the scheme uses (K = ρ0 c0² of the EOS, G of the strength model: E = 9KG/(3K + G),
 /// ν = (3K − 2G)/(2(3K + G))) and the expansion the EOS implies, α = Γ0 ρ0 Cp/(3K), so that
 /// αE T0/(1−ν) = Γ0 ρ0 Cp T0 (1 − 2ν)/(1 − ν). Metrics: centre σ_xx, σ_yy (mean of the 4
@@ -793,7 +793,7 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
     let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
     let alpha = gamma0 * rho0 * cp / (3.0 * kb);
     let unit = alpha * e_mod * t0 / (1.0 - nu);
-    let q = QuasiStatic { damping_time: default_damping_time(2.0 * b, longitudinal_wave_speed(kb, gm, rho0)), tolerance: 1e-6, max_steps: 100_000, max_retries: 8 };
+    let q = QuasiStatic { damping_time: default_damping_time(2.0 * b, longitudinal_wave_speed(kb, gm, rho0)), tolerance: 1e-8, max_steps: 100_000, max_retries: 8 };
     let r = relax(&mut run.st, &mut [&mut run.hydro as &mut dyn Stage], &q)?;
     if !r.converged {
         return Err(format!("solid-heated-cylinder: the relaxation did not converge in {} steps (kinetic energy {:.1e} of its peak)", r.steps, r.final_ke_ratio));
