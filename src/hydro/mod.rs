@@ -368,6 +368,22 @@ pub fn gradient(st: &Stencil, off: &[usize; 8], v: &[Node], u: impl Fn(&Node) ->
     l
 }
 
+/// The diagonals of L = ∇u^{n+1} (node `p`) and L̄ = ∇ū (node `ub`), off-diagonals zero;
+/// the same sums as `gradient`, bit for bit.
+#[inline(always)]
+fn gradient_diagonals(st: &Stencil, off: &[usize; 8], v: &[Node]) -> ([[f64; 3]; 3], [[f64; 3]; 3]) {
+    let mut l = [[0.0; 3]; 3];
+    let mut lb = [[0.0; 3]; 3];
+    for k in 0..8 {
+        let nd = &v[st.base + off[k]];
+        for d in 0..3 {
+            l[d][d] += nd.p[d] * st.gs[k][d];
+            lb[d][d] += nd.ub[d] * st.gs[k][d];
+        }
+    }
+    (l, lb)
+}
+
 /// Artificial viscosity (Pa) for divergence `div` (1/s): compression only.
 #[inline]
 pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -> f64 {
@@ -378,16 +394,95 @@ pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -
     }
 }
 
+/// Christensen's monotonic limiter (R. B. Christensen, "Godunov methods on a staggered
+/// mesh — an improved artificial viscosity", LLNL UCRL-JC-105269, 1990; the form used by
+/// LULESH, LLNL-TR-490254): ψ = max(0, min(½(r₋ + r₊), 2r₋, 2r₊, 1)) with r± the ratio of
+/// the neighbour cells' velocity gradient along an axis to the cell's own. ψ = 1 where the
+/// velocity is linear along the axis (smooth compression: no viscosity), ψ = 0 at a jump.
+#[inline]
+pub fn christensen_psi(r_lo: f64, r_hi: f64) -> f64 {
+    (0.5 * (r_lo + r_hi)).min(2.0 * r_lo).min(2.0 * r_hi).min(1.0).max(0.0)
+}
+
+/// Cell-centred ∂u_a/∂x_a of the cell whose lower corner node is `base`, from the old node
+/// velocities ū (read through a raw pointer: other threads write only the forces).
+#[inline]
+unsafe fn cell_strain(np: NodePtr, base: usize, off: &[usize; 8], a: usize, inv: f64) -> f64 {
+    let mut s = 0.0;
+    for (k, &o) in off.iter().enumerate() {
+        let u = (*np.0.add(base + o)).ub[a];
+        if k >> a & 1 == 1 {
+            s += u;
+        } else {
+            s -= u;
+        }
+    }
+    0.25 * s * inv
+}
+
+/// The limited divergence of a particle in cell `c` (base node `base`) with per-axis
+/// gradients `l` (its own, at its centre): compressive components l_a < 0 are scaled by
+/// 1 − ψ_a, ψ_a the Christensen limiter of the cell-centred ∂u_a/∂x_a of the cell and its
+/// two neighbours along a. A neighbour beyond a non-periodic face is taken equal to the
+/// cell (the wall mirror image of ∂u_a/∂x_a; at free faces no jump is assumed). With
+/// ψ = 0 everywhere this is the plain divergence l_0 + l_1 + l_2.
+#[inline]
+fn limited_divergence(g: &Grid, np: NodePtr, off: &[usize; 8], inv: &[f64; 3], c: [usize; 3], base: usize, l: [f64; 3]) -> f64 {
+    let stride = [1, g.n[0] + 1, (g.n[0] + 1) * (g.n[1] + 1)];
+    let mut d = [0.0; 3];
+    for a in 0..3 {
+        d[a] = l[a];
+        if l[a] >= 0.0 {
+            continue;
+        }
+        // SAFETY: node indices of cells inside the grid; only `ub` is read.
+        let dc = unsafe { cell_strain(np, base, off, a, inv[a]) };
+        if !(dc < 0.0) {
+            continue;
+        }
+        let n = g.n[a];
+        let nb = |lo: bool| -> f64 {
+            let periodic = g.boundary[a] == Boundary::Periodic;
+            let j = if lo {
+                if c[a] > 0 {
+                    Some(base - stride[a])
+                } else if periodic {
+                    Some(base + (n - 1) * stride[a])
+                } else {
+                    None
+                }
+            } else if c[a] + 1 < n {
+                Some(base + stride[a])
+            } else if periodic {
+                Some(base - (n - 1) * stride[a])
+            } else {
+                None
+            };
+            match j {
+                // SAFETY: as above.
+                Some(j) => unsafe { cell_strain(np, j, off, a, inv[a]) },
+                None => dc,
+            }
+        };
+        let psi = christensen_psi(nb(true) / dc, nb(false) / dc);
+        d[a] = (1.0 - psi) * l[a];
+    }
+    d[0] + d[1] + d[2]
+}
+
 /// Pass 2: artificial viscosity from u^n (into `q`) and node forces
-/// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np].
+/// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np]. With `limiter` the divergence in q is
+/// `limited_divergence` (q acts in shocks, not in smooth convergence).
 #[allow(clippy::too_many_arguments)]
-pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64) {
+pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, limiter: bool) {
     let off = corner_offsets(g);
     let dxq = g.cell_volume().cbrt();
     let np = NodePtr(n.v.as_mut_ptr());
     let qp = SyncPtr(q.as_mut_ptr());
     let dev = parts.strength.as_ref();
     let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
+    let sx = g.n[0] + 1;
+    let sxy = sx * (g.n[1] + 1);
     for_each_layer_coloured(g, cell_start, |r| {
         for i in r {
             let st = stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
@@ -402,7 +497,12 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
                         l[d] += nd.ub[d] * st.gs[k][d];
                     }
                 }
-                div = l[0] + l[1] + l[2];
+                div = if limiter && l[0] + l[1] + l[2] < 0.0 {
+                    let c = [st.base % sx, (st.base % sxy) / sx, st.base / sxy];
+                    limited_divergence(g, np, &off, &inv, c, st.base, l)
+                } else {
+                    l[0] + l[1] + l[2]
+                };
             }
             let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div, dxq);
             // SAFETY: each particle index is visited once.
@@ -667,8 +767,12 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
                             up[a].set(i, (1.0 - pic) * fl + pic * ug[a]);
                         }
                     }
-                    let l = gradient(&st, &off, v, |nd| nd.p);
-                    let lb = gradient(&st, &off, v, |nd| nd.ub);
+                    // without a deviator only the diagonals of L and L̄ are used
+                    let (l, lb) = if dev.is_some() {
+                        (gradient(&st, &off, v, |nd| nd.p), gradient(&st, &off, v, |nd| nd.ub))
+                    } else {
+                        gradient_diagonals(&st, &off, v)
+                    };
                     let r0 = rho.get(i);
                     let ptot = pr[i] + q[i];
                     // stress work σ:L̄ with σ = s − (p+q) I
@@ -854,4 +958,21 @@ pub fn cfl_dt(g: &Grid, parts: &Particles, cfl: f64) -> (f64, usize) {
             best
         })
         .reduce(|| (f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 || (b.0 == a.0 && b.1 < a.1) { b } else { a })
+}
+
+#[cfg(test)]
+mod limiter_tests {
+    use super::christensen_psi;
+
+    #[test]
+    fn christensen_psi_is_one_on_linear_velocity_and_zero_at_a_jump() {
+        // equal gradients on both sides (linear u): no viscosity
+        assert_eq!(christensen_psi(1.0, 1.0), 1.0);
+        // a jump: the neighbours do not compress (or expand)
+        assert_eq!(christensen_psi(0.0, 0.0), 0.0);
+        assert_eq!(christensen_psi(-0.5, 1.0), 0.0);
+        // one-sided steepening: limited by 2r
+        assert!((christensen_psi(0.2, 1.0) - 0.4).abs() < 1e-15);
+        assert!((christensen_psi(0.6, 0.8) - 0.7).abs() < 1e-15);
+    }
 }

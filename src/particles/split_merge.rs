@@ -1177,7 +1177,8 @@ mod fast_tests {
 struct CellSum {
     /// (body << 16) | material of the first piece; `EMPTY` before any piece.
     key: u32,
-    /// Non-zero once a piece of another group arrived (the cell is then gathered).
+    /// `MULTI` once a piece of another group arrived (the cell is then gathered);
+    /// `PARTIAL` once a piece that is not a whole source box arrived; plus `PIECE` per piece.
     multi: u32,
     m: f64,
     v: f64,
@@ -1189,6 +1190,10 @@ struct CellSum {
 }
 
 const EMPTY: u32 = u32::MAX;
+/// `CellSum::multi` flags and piece counter.
+const MULTI: u32 = 1;
+const PARTIAL: u32 = 2;
+const PIECE: u32 = 4;
 
 const EMPTY_SUM: CellSum = CellSum { key: EMPTY, multi: 0, m: 0.0, v: 0.0, me: 0.0, vx: [0.0; 3], mu: [0.0; 3], lo: [0.0; 3], hi: [0.0; 3] };
 
@@ -1328,6 +1333,7 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
             }
             let vq = p.h[0][q] * p.h[1][q] * p.h[2][q];
             let kq = ((p.body[q] as u32) << 16) | p.material[q] as u32;
+            let first = if cnt == [1, 1, 1] { PIECE } else { PIECE | PARTIAL };
             let mpv = p.mass[q] / vq;
             let eq = p.e[q];
             let uq = [p.u[0][q], p.u[1][q], p.u[2][q]];
@@ -1355,7 +1361,7 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                             if cell.key == EMPTY {
                                 *cell = CellSum {
                                     key: kq,
-                                    multi: 0,
+                                    multi: first,
                                     m,
                                     v: vol,
                                     me: m * eq,
@@ -1382,9 +1388,10 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                                 continue;
                             }
                             if cell.key != kq {
-                                cell.multi = 1;
+                                cell.multi |= MULTI;
                                 continue;
                             }
+                            cell.multi = cell.multi.saturating_add(PIECE);
                             cell.m += m;
                             cell.v += vol;
                             cell.me += m * eq;
@@ -1450,7 +1457,11 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
 
 /// Write the particles of finished destination layer `f` into `p` at their new indices
 /// (p, c and T excepted: the EOS pass after the remap sets them).
-fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start: &[u32]) {
+///
+/// A cell whose only piece is the whole box of the only particle of the same cell, which
+/// keeps its index, is left as it is (a particle that crossed no face and got no piece from
+/// a neighbour: the sums would give back its own values, to round-off).
+fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start: &[u32], old_start: &[u32]) {
     use rayon::prelude::*;
     let [nx, ny, _] = g.n;
     let layer = nx * ny;
@@ -1511,8 +1522,21 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &LayerSums, f: usize, new_start:
             }
             let cell_lo = [g.origin[0] + i as f64 * g.dx[0], g.origin[1] + j as f64 * g.dx[1], g.origin[2] + f as f64 * g.dx[2]];
             let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
-            let o = new_start[f * layer + lc] as usize;
-            if cell.multi != 0 {
+            let c = f * layer + lc;
+            let o = new_start[c] as usize;
+            if cell.multi == PIECE && old_start[c] as usize == o && old_start[c + 1] as usize == o + 1 {
+                // the piece is that particle's only if its box lies in this cell
+                let ijk = [i as i64, j as i64, f as i64];
+                // SAFETY: slot o belongs to this cell only and is not written before this.
+                let inside = (0..3).all(|a| unsafe {
+                    let (xc, hc) = (*x[a].at(o), *h[a].at(o));
+                    cell_range(xc - 0.5 * hc, xc + 0.5 * hc, g.origin[a], g.dx[a]) == (ijk[a], ijk[a])
+                });
+                if inside {
+                    continue;
+                }
+            }
+            if cell.multi & MULTI != 0 {
                 if let Ok(k) = ls.multi.binary_search_by_key(&lc, |v| v.0) {
                     for (gi, a) in ls.multi[k].1.iter().enumerate() {
                         write(o + gi, a, cell_lo, cell_hi);
@@ -1627,7 +1651,7 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
         while next_final < nz && pending[next_final] == 0 {
             let f = next_final;
             let ls = slots[f].as_mut().expect("a finished layer has sums");
-            let mc: Vec<usize> = (0..layer).filter(|&lc| ls.s[lc].key != EMPTY && ls.s[lc].multi != 0).collect();
+            let mc: Vec<usize> = (0..layer).filter(|&lc| ls.s[lc].key != EMPTY && ls.s[lc].multi & MULTI != 0).collect();
             let pr: &Particles = p;
             let cs: &[u32] = cell_start;
             ls.multi = mc
@@ -1644,7 +1668,7 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
                 let cell = &ls.s[lc];
                 total += if cell.key == EMPTY {
                     0
-                } else if cell.multi != 0 {
+                } else if cell.multi & MULTI != 0 {
                     k += 1;
                     ls.multi[k - 1].1.len()
                 } else {
@@ -1672,7 +1696,7 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
                 resize_all(p, b);
             }
             let ls = slots[f].take().expect("a ready layer has sums");
-            write_layer(g, p, &ls, f, &new_start);
+            write_layer(g, p, &ls, f, &new_start, cell_start);
             w.pool.push(ls);
         }
         ready = keep;

@@ -217,6 +217,9 @@ pub struct Numerics {
     pub q_linear: f64,
     /// Quadratic artificial viscosity coefficient Q_q (default 1.5).
     pub q_quadratic: f64,
+    /// Christensen's monotonic limiter on the artificial viscosity: q acts in shocks, not
+    /// in smooth compression such as convergent flow (default true; `hydro::christensen_psi`).
+    pub q_limiter: bool,
     /// Retries of a rejected step, each halving dt (default 8).
     pub max_retries: usize,
     /// Ring-down criterion: the dynamic phase ends when the kinetic energy falls below

@@ -41,7 +41,7 @@ impl DeviatorUpdate for StrengthHook {
 
 /// The hydro stage of a scene.
 pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>, String> {
-    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
+    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, q_limiter: s.numerics.q_limiter, ..HydroParams::default() };
     let mut h = HydroStage::new(&s.target.domain.grid(), &s.target.materials, params)?;
     if plan.strength {
         h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));

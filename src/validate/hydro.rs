@@ -749,13 +749,24 @@ pub fn elastic_wave(level: usize) -> Result<Vec<Metric>, String> {
 /// 0.3 R_s < r < 0.8 R_s (R_s = t/3), energy. A stiff case: reported with a 25% tolerance
 /// at 64³ (the shocked ball is 13 cells in radius there).
 pub fn noh_spherical(level: usize) -> Result<Vec<Metric>, String> {
+    noh_spherical_with(level, false)
+}
+
+/// Spherical Noh with Christensen's limiter on the artificial viscosity
+/// (`HydroParams::q_limiter`, the scene default), same metrics and tolerances as
+/// `noh_spherical` (case "noh-spherical-limited").
+pub fn noh_spherical_limited(level: usize) -> Result<Vec<Metric>, String> {
+    noh_spherical_with(level, true)
+}
+
+fn noh_spherical_with(level: usize, limiter: bool) -> Result<Vec<Metric>, String> {
     let t0 = Instant::now();
     let n = 16 << level;
     let gamma = 5.0 / 3.0;
     let dx = 1.0 / n as f64;
     let mut g = Grid::new([0.0; 3], [dx; 3], [n; 3]);
     g.boundary = [Boundary::Wall; 3];
-    let mut stage = HydroStage::new(&g, &[gas(gamma)], HydroParams::default())?;
+    let mut stage = HydroStage::new(&g, &[gas(gamma)], HydroParams { q_limiter: limiter, ..HydroParams::default() })?;
     let mut p = fill(&g, &stage.eos, |x| {
         let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
         Some(CellInit { body: 0, material: 0, rho: 1.0, e_internal: 1e-6, u: [-x[0] / r, -x[1] / r, -x[2] / r] })
@@ -783,8 +794,9 @@ pub fn noh_spherical(level: usize) -> Result<Vec<Metric>, String> {
     let rt = t0.elapsed().as_secs_f64();
     let res = format!("{n}^3 octant ({steps} steps)");
     let de = rel(after.energy, before.energy);
+    let case = if limiter { "noh-spherical-limited" } else { "noh-spherical" };
     Ok(vec![
-        metric("noh-spherical", &res, g.cells(), rt, "post_shock_density_mean", mean, 64.0, rel(mean, 64.0), if n >= 64 { 0.25 } else { f64::INFINITY }),
-        metric("noh-spherical", &res, g.cells(), rt, "energy_rel_error", de, 0.0, de, 1e-12),
+        metric(case, &res, g.cells(), rt, "post_shock_density_mean", mean, 64.0, rel(mean, 64.0), if n >= 64 { 0.25 } else { f64::INFINITY }),
+        metric(case, &res, g.cells(), rt, "energy_rel_error", de, 0.0, de, 1e-12),
     ])
 }

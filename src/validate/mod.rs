@@ -27,6 +27,7 @@ pub fn cases() -> Vec<Case> {
         c("hydro-sedov", false, None, hydro::sedov),
         c("hydro-noh", false, None, hydro::noh),
         c("hydro-noh-spherical", false, None, hydro::noh_spherical),
+        c("hydro-noh-spherical-limited", false, None, hydro::noh_spherical_limited),
         c("hydro-sphere", false, None, hydro::translating_sphere),
         c("hydro-stiff-contact", false, None, hydro::stiff_contact),
         c("hydro-extremes", false, None, hydro::extremes),
