@@ -40,6 +40,23 @@ pub struct Matter<'a> {
 }
 
 const CHUNK: usize = 256;
+/// Cells per block of the touched-block map (32 KiB of quanta): the reduction and the
+/// conversion to joules visit only blocks some ray deposited in.
+const BLOCK: usize = 4096;
+
+/// One thread's deposits: quanta per cell and which blocks of cells were written.
+struct Deposits<'a> {
+    acc: &'a mut [u64],
+    touched: &'a mut [bool],
+}
+
+impl Deposits<'_> {
+    #[inline(always)]
+    fn add(&mut self, ci: usize, n: u64) {
+        self.acc[ci] += n;
+        self.touched[ci / BLOCK] = true;
+    }
+}
 
 /// Trace `rays` through `matter`, scaling every weight by `fraction` (the part of the
 /// bunch delivered in this step). Returns the per-cell deposited energy (J) and the
@@ -75,10 +92,14 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
     let nthreads = rayon::current_num_threads().max(1);
     let next = AtomicUsize::new(0);
     let nchunks = rays.len().div_ceil(CHUNK);
-    let parts: Vec<(Vec<u64>, u64, u64, u64)> = (0..nthreads)
+    let nb = nc.div_ceil(BLOCK);
+    let parts: Vec<(Vec<u64>, Vec<bool>, [u64; 3])> = (0..nthreads)
         .into_par_iter()
         .map(|_| {
+            // zeroed by the allocator and touched only where this thread's rays deposit:
+            // a beam crosses a small part of the grid, and untouched blocks cost nothing
             let mut acc = vec![0u64; nc];
+            let mut touched = vec![false; nb];
             let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
             loop {
                 let c = next.fetch_add(1, Ordering::Relaxed);
@@ -86,34 +107,61 @@ pub fn deposit_fraction_lanes(matter: &Matter, rays: &[Ray], fraction: f64, lane
                     break;
                 }
                 let sl = &rays[c * CHUNK..((c + 1) * CHUNK).min(rays.len())];
+                let mut out = Deposits { acc: &mut acc, touched: &mut touched };
                 let (i0, e0, s) = match lanes {
-                    2 => trace_rays::<2>(matter, sl, fraction, inv_q, &mut acc),
-                    4 => trace_rays::<4>(matter, sl, fraction, inv_q, &mut acc),
-                    8 => trace_rays::<8>(matter, sl, fraction, inv_q, &mut acc),
-                    _ => trace_rays::<1>(matter, sl, fraction, inv_q, &mut acc),
+                    2 => trace_rays::<2>(matter, sl, fraction, inv_q, &mut out),
+                    4 => trace_rays::<4>(matter, sl, fraction, inv_q, &mut out),
+                    8 => trace_rays::<8>(matter, sl, fraction, inv_q, &mut out),
+                    _ => trace_rays::<1>(matter, sl, fraction, inv_q, &mut out),
                 };
                 inc += i0;
                 esc += e0;
                 steps += s;
             }
-            (acc, inc, esc, steps)
+            (acc, touched, [inc, esc, steps])
         })
         .collect();
+    // the threads' quanta summed block by block in parallel, only over touched blocks;
+    // integer sums, so the field does not depend on the thread count
     let mut acc = vec![0u64; nc];
-    let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
-    for (a, i, e, s) in &parts {
-        acc.par_iter_mut().zip(a.par_iter()).for_each(|(x, y)| *x += *y);
-        inc += i;
-        esc += e;
-        steps += s;
+    acc.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+        for (a, t, _) in &parts {
+            if t[b] {
+                for (x, y) in out.iter_mut().zip(&a[b * BLOCK..]) {
+                    *x += *y;
+                }
+            }
+        }
+    });
+    let mut totals = [0u64; 3];
+    for (_, _, t) in &parts {
+        for (x, y) in totals.iter_mut().zip(t) {
+            *x += y;
+        }
     }
-    let mut totals = [inc, esc, steps];
     comm.sum_u64(&mut acc);
     comm.sum_u64(&mut totals);
     let [inc, esc, steps] = totals;
-    let dep: u64 = acc.iter().sum();
+    // after the all-reduce any block may hold another rank's deposits
+    let live: Vec<bool> = (0..nb).map(|b| comm.size() > 1 || parts.iter().any(|(_, t, _)| t[b])).collect();
+    let mut field = vec![0.0f64; nc];
+    let dep: u64 = field
+        .par_chunks_mut(BLOCK)
+        .zip(acc.par_chunks(BLOCK))
+        .enumerate()
+        .map(|(b, (f, a))| {
+            if !live[b] {
+                return 0;
+            }
+            let mut s = 0u64;
+            for (x, &n) in f.iter_mut().zip(a) {
+                *x = n as f64 * q;
+                s += n;
+            }
+            s
+        })
+        .sum();
     debug_assert_eq!(dep + esc, inc);
-    let field: Vec<f64> = acc.iter().map(|&n| n as f64 * q).collect();
     Ok((field, DepositSummary { deposited_j: dep as f64 * q, escaped_j: esc as f64 * q, incident_j: inc as f64 * q, steps }))
 }
 
@@ -209,7 +257,7 @@ fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
 
 /// Advance a lane by one cell; false when the ray is done (stopped or left).
 #[inline(always)]
-fn step_lane(m: &Matter, l: &mut Lane, stride: &[i64; 3], n: &[i64; 3], acc: &mut [u64]) -> bool {
+fn step_lane(m: &Matter, l: &mut Lane, stride: &[i64; 3], n: &[i64; 3], acc: &mut Deposits) -> bool {
     if !(l.t1 > l.t) {
         return false;
     }
@@ -234,14 +282,14 @@ fn step_lane(m: &Matter, l: &mut Lane, stride: &[i64; 3], n: &[i64; 3], acc: &mu
             }
             l.rr -= rho * seg;
             if l.rr <= 0.0 {
-                acc[ci] += l.q0 - l.dep_cum;
+                acc.add(ci, l.q0 - l.dep_cum);
                 l.dep_cum = l.q0;
                 return false;
             }
             l.e = tab.energy_si(l.rr);
             let cum = (((l.e0 - l.e) * l.wq + 0.5) as u64).min(l.q0);
             if cum > l.dep_cum {
-                acc[ci] += cum - l.dep_cum;
+                acc.add(ci, cum - l.dep_cum);
                 l.dep_cum = cum;
             }
         }
@@ -267,7 +315,7 @@ const LANES: usize = 1;
 pub const LANES_DEFAULT: usize = LANES;
 
 /// Trace a slice of rays with `LANES` in flight: returns (incident, escaped quanta, steps).
-fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f64, acc: &mut [u64]) -> (u64, u64, u64) {
+fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f64, acc: &mut Deposits) -> (u64, u64, u64) {
     let g = m.grid;
     let n = [g.n[0] as i64, g.n[1] as i64, g.n[2] as i64];
     let stride = [1, n[0], n[0] * n[1]];
