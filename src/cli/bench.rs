@@ -19,14 +19,39 @@ pub struct BenchArgs {
 }
 
 pub fn main(a: BenchArgs) -> i32 {
-    let rows = match a.which.as_str() {
-        "deposition" => crate::bench::deposition::run(a.threads),
-        "hydro" if a.strength => crate::bench::strength::run(a.threads),
-        "hydro" => crate::bench::hydro::run(a.threads, false),
-        _ => crate::bench::thermal::run(a.threads),
+    let one = |threads: Option<usize>| match a.which.as_str() {
+        "deposition" => crate::bench::deposition::run(threads),
+        "hydro" if a.strength => crate::bench::strength::run(threads),
+        "hydro" => crate::bench::hydro::run(threads, false),
+        _ => crate::bench::thermal::run(threads),
     };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut rows = match (a.threads, a.which.as_str()) {
+        // the hydro benchmarks run 1 thread and all cores themselves
+        (None, "deposition" | "thermal") if cores > 1 => [one(Some(1)), one(Some(cores))].concat(),
+        _ => one(a.threads),
+    };
+    add_speedup(&mut rows);
     for r in rows {
         println!("{}", serde_json::to_string(&r).unwrap());
     }
     0
+}
+
+/// The rate keys of the benchmarks (per second of wall clock).
+const RATES: [&str; 3] = ["ray_cell_steps_per_s", "particle_steps_per_s", "cell_sweeps_per_s"];
+
+/// Each multi-thread row gets `speedup`: its rate over the 1-thread row of the same case
+/// (same benchmark name and ray count) when both ran.
+fn add_speedup(rows: &mut [serde_json::Value]) {
+    let key = |r: &serde_json::Value| (r["benchmark"].to_string(), r["rays"].to_string());
+    let rate = |r: &serde_json::Value| RATES.iter().find_map(|k| r[*k].as_f64());
+    let singles: Vec<_> = rows.iter().filter(|r| r["threads"].as_u64() == Some(1)).filter_map(|r| Some((key(r), rate(r)?))).collect();
+    for r in rows.iter_mut() {
+        if r["threads"].as_u64().is_some_and(|t| t > 1) {
+            if let (Some(v), Some((_, v1))) = (rate(r), singles.iter().find(|(k, _)| *k == key(r))) {
+                r["speedup"] = serde_json::json!(v / v1);
+            }
+        }
+    }
 }
