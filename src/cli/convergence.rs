@@ -15,10 +15,11 @@ use std::path::Path;
 fn quantities(out: &solver::RunOutcome) -> BTreeMap<String, f64> {
     let mut q = BTreeMap::new();
     for o in &out.observations {
-        q.insert(format!("{}.{}", o.body, o.kind.as_str()), o.value);
-    }
-    if let Some(m) = crate::verdict::convergence::worst_margin(out.observations.iter().map(|o| (o.value, o.limit))) {
-        q.insert(crate::verdict::convergence::WORST_MARGIN.into(), m);
+        let name = format!("{}.{}", o.body, o.kind.as_str());
+        if let Some(m) = crate::verdict::convergence::worst_margin([(o.value, o.limit)]) {
+            q.insert(crate::verdict::convergence::margin_name(&name), m);
+        }
+        q.insert(name, o.value);
     }
     if let Some(p) = out.verdict.get("peaks").and_then(|p| p.as_object()) {
         for (k, v) in p {

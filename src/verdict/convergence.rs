@@ -290,9 +290,39 @@ fn analyse(name: &str, h: &[f64], f: &[f64]) -> QuantityConvergence {
     q
 }
 
-/// Name of the worst margin over all criteria, min over criteria of 1 − value/limit, that
-/// `fpic run --convergence` studies besides the criterion values and peaks.
+/// Name of the worst margin that `fpic run --convergence` studies besides the criterion
+/// values and peaks: the margin of the criterion whose *extrapolated* margin is smallest
+/// (see [`worst_of_margins`]).
 pub const WORST_MARGIN: &str = "margin.worst";
+
+/// Prefix of a criterion's margin 1 − value/limit as a study quantity:
+/// "margin.slab.brittle-tension".
+pub const MARGIN_PREFIX: &str = "margin.";
+
+/// Study quantity name of the margin of criterion `criterion` ("slab.yield").
+pub fn margin_name(criterion: &str) -> String {
+    format!("{MARGIN_PREFIX}{criterion}")
+}
+
+/// The worst margin from the studies of every criterion's margin: the criterion with the
+/// smallest extrapolated margin (the finest value where there is no extrapolation), its
+/// values, errors and order under the name [`WORST_MARGIN`]. Estimated per criterion, not
+/// as the per-level minimum over criteria: when the worst criterion changes between
+/// levels, that minimum jumps from one criterion's error curve to another's and has no
+/// observed order even when every criterion converges. None without criterion margins.
+pub fn worst_of_margins(qs: &[QuantityConvergence]) -> Option<QuantityConvergence> {
+    let best = |q: &QuantityConvergence| q.extrapolated.unwrap_or(*q.values.last().unwrap_or(&f64::NAN));
+    let w = qs
+        .iter()
+        .filter(|q| q.name.starts_with(MARGIN_PREFIX) && q.name != WORST_MARGIN)
+        .filter(|q| best(q).is_finite())
+        .min_by(|a, b| best(a).total_cmp(&best(b)))?;
+    let mut out = w.clone();
+    out.name = WORST_MARGIN.into();
+    let from = format!("the worst of the extrapolated criterion margins: {}", &w.name[MARGIN_PREFIX.len()..]);
+    out.note = if w.note.is_empty() { from } else { format!("{from}; {}", w.note) };
+    Some(out)
+}
 
 /// Margins ("margin.…") are fractions of their limit already: their "relative" error is the
 /// absolute error of the margin (a margin of 0.30 ± 0.02 has relative error 0.02), which
@@ -384,6 +414,11 @@ pub fn convergence_study(
             analyse(n, &h, &f)
         })
         .collect();
+    if !quantities.iter().any(|q| q.name == WORST_MARGIN) {
+        if let Some(w) = worst_of_margins(&quantities) {
+            quantities.push(w);
+        }
+    }
     let cost = fit_cost(&lv);
     let target = target_error.map(|te| predict(te, &h, &mut quantities, cost.as_ref()));
     Ok(ConvergenceReport { levels: lv, quantities, cost, target, notes })
@@ -437,11 +472,14 @@ fn predict(te: f64, h: &[f64], qs: &mut [QuantityConvergence], cost: Option<&Cos
 }
 
 /// The quantities of one run that a convergence study follows: every criterion value by
-/// its name ("slab.yield") and every peak ("peaks.temperature_K", …).
+/// its name ("slab.yield"), its margin ("margin.slab.yield", from which the study takes
+/// the worst margin) and every peak ("peaks.temperature_K", …).
 pub fn quantities_of(doc: &super::VerdictDoc) -> BTreeMap<String, f64> {
     let mut q: BTreeMap<String, f64> = doc.criteria.iter().map(|c| (c.name.clone(), c.value)).collect();
-    if let Some(m) = worst_margin(doc.criteria.iter().map(|c| (c.value, c.limit))) {
-        q.insert(WORST_MARGIN.into(), m);
+    for c in &doc.criteria {
+        if let Some(m) = worst_margin([(c.value, c.limit)]) {
+            q.insert(margin_name(&c.name), m);
+        }
     }
     if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(&doc.peaks) {
         for (k, v) in m {
@@ -497,12 +535,14 @@ pub fn study_from_docs(docs: &[super::VerdictDoc], target_error: Option<f64>) ->
 
 /// Plot of the relative error estimate of every quantity (the absolute error for margins,
 /// see [`is_margin`]) against run time (log–log), with the target error and the predicted
-/// point; PNG + PDF (or SVG by extension).
+/// point; PNG + PDF (or SVG by extension). Of the margins only the worst is drawn (each
+/// criterion's margin has the error curve of its value, already drawn, over its limit).
 pub fn write_convergence_plot(report: &ConvergenceReport, png: &Path, pdf_or_svg: &Path) -> Result<(), String> {
     use super::plot::{draw_loglog, svg_figure, write_outputs, Series};
     let mut series: Vec<Series> = report
         .quantities
         .iter()
+        .filter(|q| !is_margin(&q.name) || q.name == WORST_MARGIN)
         .map(|q| Series {
             label: format!(
                 "{}{}{}",
@@ -635,6 +675,31 @@ mod tests {
         assert!((q.target_h_m.unwrap() - 0.2).abs() < 1e-9, "{:?}", q.target_h_m);
         assert_eq!(worst_margin([(1.0, 4.0), (3.0, 4.0), (1.0, 2.0)]), Some(0.25));
         assert_eq!(worst_margin(std::iter::empty()), None);
+    }
+
+    #[test]
+    fn worst_margin_is_the_worst_extrapolated_criterion() {
+        // margin a = 0.10 + 0.4 h², margin b = 0.20 − 0.3 h²: b is the smaller at h = 1
+        // and 0.5, a at 0.25, so the per-level minimum (−0.1, 0.125, 0.125) has no order;
+        // per criterion, a extrapolates to 0.10 < 0.20 and is the worst.
+        let levels: Vec<_> = [1.0, 0.5, 0.25]
+            .iter()
+            .map(|&h: &f64| {
+                let m = BTreeMap::from([
+                    (margin_name("s.a"), 0.10 + 0.4 * h * h),
+                    (margin_name("s.b"), 0.20 - 0.3 * h * h),
+                ]);
+                (h, 1.0 / (h * h * h), m)
+            })
+            .collect();
+        let r = convergence_study(&levels, None).unwrap();
+        let w = r.quantity(WORST_MARGIN).unwrap();
+        let a = r.quantity("margin.s.a").unwrap();
+        assert!((w.observed_order.unwrap() - 2.0).abs() < 1e-9);
+        assert!((w.extrapolated.unwrap() - 0.10).abs() < 1e-12);
+        assert_eq!((&w.values, &w.error_estimates), (&a.values, &a.error_estimates));
+        assert!(w.asymptotic && w.note.contains("s.a"), "{}", w.note);
+        assert!(w.error_estimates[0] > w.error_estimates[1] && w.error_estimates[1] > w.error_estimates[2]);
     }
 
     #[test]
