@@ -539,10 +539,17 @@ pub fn study_from_docs(docs: &[super::VerdictDoc], target_error: Option<f64>) ->
 /// criterion's margin has the error curve of its value, already drawn, over its limit).
 pub fn write_convergence_plot(report: &ConvergenceReport, png: &Path, pdf_or_svg: &Path) -> Result<(), String> {
     use super::plot::{draw_loglog, svg_figure, write_outputs, Series};
-    let mut series: Vec<Series> = report
-        .quantities
-        .iter()
-        .filter(|q| !is_margin(&q.name) || q.name == WORST_MARGIN)
+    // the worst margin and the peak temperature first: they lead the legend
+    let rank = |n: &str| match n {
+        WORST_MARGIN => 0,
+        "peak.temperature_K" | "peaks.temperature_K" => 1,
+        _ => 2,
+    };
+    let mut shown: Vec<&QuantityConvergence> =
+        report.quantities.iter().filter(|q| !is_margin(&q.name) || q.name == WORST_MARGIN).collect();
+    shown.sort_by_key(|q| rank(&q.name));
+    let mut series: Vec<Series> = shown
+        .into_iter()
         .map(|q| Series {
             label: format!(
                 "{}{}{}",

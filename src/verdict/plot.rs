@@ -70,9 +70,10 @@ pub struct Series {
     pub dashed: bool,
 }
 
-/// A colour per series index (colour-blind friendly, Okabe–Ito).
+/// A colour per series index (colour-blind friendly: Okabe–Ito, then four darker tones so
+/// that up to 12 series differ).
 pub fn color(i: usize) -> RGBColor {
-    const C: [(u8, u8, u8); 8] = [
+    const C: [(u8, u8, u8); 12] = [
         (0, 114, 178),
         (213, 94, 0),
         (0, 158, 115),
@@ -81,6 +82,10 @@ pub fn color(i: usize) -> RGBColor {
         (86, 180, 233),
         (0, 0, 0),
         (240, 228, 66),
+        (128, 128, 128),
+        (136, 34, 85),
+        (17, 119, 51),
+        (68, 68, 153),
     ];
     let c = C[i % C.len()];
     RGBColor(c.0, c.1, c.2)
@@ -102,7 +107,25 @@ fn log_range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
-/// Draw a log-log chart of `series` (+ horizontal reference lines) into `area`.
+/// Tick label of a log axis: only at 1, 2 and 5 × 10^k (the other minor ticks would
+/// overlap when the axis spans less than a decade); `fmt` is "{:.2e}" or "{:.1e}".
+fn decade_label(v: f64, fmt: &str) -> String {
+    if !(v > 0.0 && v.is_finite()) {
+        return String::new();
+    }
+    let m = v / 10f64.powf(v.log10().floor());
+    if ![1.0, 2.0, 5.0, 10.0].iter().any(|k| (m - k).abs() < 1e-6 * k) {
+        return String::new();
+    }
+    if fmt == "{:.1e}" {
+        format!("{v:.1e}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+/// Draw a log-log chart of `series` (+ horizontal reference lines) into `area`; the legend
+/// sits lower left, where error-against-cost curves (falling to the right) leave room.
 pub fn draw_loglog(
     area: &DrawingArea<SVGBackend, Shift>,
     title: &str,
@@ -127,8 +150,8 @@ pub fn draw_loglog(
         .configure_mesh()
         .x_desc(xlabel)
         .y_desc(ylabel)
-        .x_label_formatter(&|v| format!("{v:.2e}"))
-        .y_label_formatter(&|v| format!("{v:.1e}"))
+        .x_label_formatter(&|v| decade_label(*v, "{:.2e}"))
+        .y_label_formatter(&|v| decade_label(*v, "{:.1e}"))
         .label_style(("sans-serif", 11))
         .draw()
         .map_err(e)?;
@@ -166,7 +189,7 @@ pub fn draw_loglog(
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 11))
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::LowerLeft)
             .draw()
             .map_err(e)?;
     }
