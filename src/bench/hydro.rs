@@ -93,3 +93,109 @@ pub fn run(threads: Option<usize>, strength: bool) -> Vec<serde_json::Value> {
         .map(|t| run_one(128, 10, t, strength).unwrap_or_else(|e| serde_json::json!({ "benchmark": "hydro", "threads": t, "error": e })))
         .collect()
 }
+
+/// Weak scaling under mpirun (issue 9): every rank first runs the one-rank benchmark on
+/// n³ cells (all ranks at once, so the reference sees the same machine load), then the
+/// P ranks run together the same problem repeated P times along z (n × n × nP cells,
+/// periodic; each rank's block holds one copy of the hot cube) with the state distributed
+/// over z slabs (`parallel::slab::Halo`, `HALO_GHOST` ghost layers exchanged after each
+/// step). Efficiency = particle-steps per second per rank (own particles) over the
+/// one-rank rate, by wall clock and by CPU seconds. Returns rank 0's JSON object (None on
+/// the other ranks).
+pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_json::Value>, String> {
+    use crate::parallel::slab::{Halo, HALO_GHOST};
+    let comm = crate::parallel::world();
+    let (ranks, rank) = (comm.size(), comm.rank());
+    let one = run_one(n, steps, threads, false);
+    let one_ok = one.as_ref().ok().and_then(|v| Some((v["particle_steps_per_s"].as_f64()?, v["particle_steps_per_cpu_s"].as_f64().unwrap_or(f64::NAN))));
+    // on the calling thread with the global pool (`threads` threads): MPI is called from
+    // this thread only
+    crate::cli::set_threads(Some(threads));
+    let dist = (|| -> Result<[f64; 6], String> {
+        let dx = 1.0 / n as f64;
+        let mut g = Grid::new([0.0; 3], [dx; 3], [n, n, n * ranks]);
+        g.boundary = [Boundary::Periodic; 3];
+        let mut halo = Halo::new(&g, ranks, rank, HALO_GHOST)?;
+        let lg = halo.slab.grid(&g);
+        let mats = vec![gas(1.4)];
+        let mut stage = HydroStage::new(&lg, &mats, HydroParams::default())?;
+        let mut p = fill(&lg, &stage.eos, |x| {
+            let inside = [x[0], x[1], x[2].rem_euclid(1.0)].iter().all(|&v| (v - 0.5).abs() < 0.25);
+            let (r, pr) = if inside { (1.0, 1.0) } else { (0.125, 0.1) };
+            Some(CellInit { body: 0, material: 0, rho: r, e_internal: pr / (0.4 * r), u: [0.0; 3] })
+        })?;
+        let do_step = |stage: &mut HydroStage, p: &mut crate::particles::Particles, halo: &mut Halo| -> Result<usize, String> {
+            let dt = comm.min(stage.cfl_limit(&lg, p).0);
+            let r = stage.step(&lg, p, dt);
+            // every rank stops when one finds a violation
+            let [bad] = crate::parallel::any(&*comm, [r.is_err()]);
+            if bad {
+                return Err(r.err().map(|v| v.what).unwrap_or_else(|| "violation on another rank".into()));
+            }
+            let mut cs = stage.cell_start().to_vec();
+            let own = halo.own(&lg, &cs).len();
+            halo.exchange(&*comm, &lg, p, &mut cs);
+            crate::solver::stage::Stage::set_cache(stage, cs);
+            Ok(own)
+        };
+        for _ in 0..2 {
+            do_step(&mut stage, &mut p, &mut halo)?;
+        }
+        let (s0, r0) = (halo.sent, halo.received);
+        comm.barrier();
+        let cpu0 = cpu_seconds();
+        let t0 = Instant::now();
+        let mut ps = 0usize;
+        for _ in 0..steps {
+            ps += do_step(&mut stage, &mut p, &mut halo)?;
+        }
+        let el = t0.elapsed().as_secs_f64();
+        let cpu = cpu_seconds().zip(cpu0).map(|(a, b)| a - b).unwrap_or(f64::NAN);
+        Ok([ps as f64, el, cpu, (halo.sent - s0) as f64 / steps as f64, (halo.received - r0) as f64 / steps as f64, p.len() as f64])
+    })();
+    let mine = match (&one_ok, &dist) {
+        (Some((w, c)), Ok(d)) => vec![1.0, *w, *c, d[0], d[1], d[2], d[3], d[4], d[5]],
+        _ => vec![0.0; 9],
+    };
+    let all = comm.all_gather_f64(&mine);
+    if rank != 0 {
+        return Ok(None);
+    }
+    if let Err(e) = dist {
+        return Err(e);
+    }
+    if all.iter().any(|v| v.first() != Some(&1.0)) {
+        return Err(format!("a rank failed: {}", one.err().unwrap_or_else(|| "see its output".into())));
+    }
+    let col = |k: usize| all.iter().map(|v| v[k]).collect::<Vec<f64>>();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+    let (one_w, one_c) = (mean(&col(1)), mean(&col(2)));
+    let ps: f64 = col(3).iter().sum();
+    let secs = max(&col(4));
+    let cpu: f64 = col(5).iter().sum();
+    let per_rank = ps / secs / ranks as f64;
+    let per_cpu = ps / cpu;
+    Ok(Some(serde_json::json!({
+        "benchmark": "hydro-weak-scaling",
+        "ranks": ranks,
+        "threads_per_rank": threads,
+        "decomposition": format!("z slabs, {HALO_GHOST} ghost layers, state distributed"),
+        "cells_per_rank": n * n * n,
+        "cells": n * n * n * ranks,
+        "steps": steps,
+        "seconds": secs,
+        "particle_steps_per_s": ps / secs,
+        "particle_steps_per_s_per_rank": per_rank,
+        "one_rank_particle_steps_per_s": one_w,
+        "efficiency": per_rank / one_w,
+        "cpu_seconds": cpu,
+        "particle_steps_per_cpu_s": per_cpu,
+        "one_rank_particle_steps_per_cpu_s": one_c,
+        "efficiency_cpu": per_cpu / one_c,
+        "local_particles_max": max(&col(8)),
+        "bytes_sent_per_step_per_rank": mean(&col(6)),
+        "bytes_received_per_step_per_rank": mean(&col(7)),
+        "one_rank_runs": col(1),
+    })))
+}

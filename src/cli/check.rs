@@ -52,6 +52,7 @@ pub fn main(a: CheckArgs) -> i32 {
     print!("{}", summary(&s, &plan));
     if let Some(r) = a.ranks {
         print!("{}", crate::parallel::describe_decomposition(&s.target.domain.grid(), r));
+        print!("{}", crate::parallel::slab::describe(&s.target.domain.grid(), r, &plan, crate::solver::init::count_particles(&s)));
     }
     0
 }

@@ -170,6 +170,12 @@ impl HydroStage {
     /// particle state is partly advanced: the caller restores its copy.
     pub fn step(&mut self, grid: &Grid, parts: &mut Particles, dt: f64) -> Result<StepInfo, Violation> {
         let info = self.prepare(grid, parts);
+        self.advance(grid, parts, dt).map(|()| info)
+    }
+    /// The preliminary and main step of `step` on particles already prepared (sorted by
+    /// cell, `cell_start` valid, EOS evaluated): the domain decomposition
+    /// (`parallel::slab`) runs it on a block with its ghost layers.
+    pub fn advance(&mut self, grid: &Grid, parts: &mut Particles, dt: f64) -> Result<(), Violation> {
         let n = &mut self.nodes;
         if n.len() != grid.nodes() {
             *n = Nodes::new(grid);
@@ -214,7 +220,7 @@ impl HydroStage {
         self.timings[5] += (t4 - t3).as_secs_f64();
         match r {
             Some(v) => Err(v),
-            None => Ok(info),
+            None => Ok(()),
         }
     }
     /// Per-cell particle ranges after the last `prepare` (length cells + 1), e.g. for
@@ -267,7 +273,7 @@ impl HydroStage {
     }
 }
 
-fn particle_state(parts: &Particles, i: usize) -> String {
+pub(crate) fn particle_state(parts: &Particles, i: usize) -> String {
     if i >= parts.len() {
         return String::new();
     }

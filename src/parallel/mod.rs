@@ -4,13 +4,14 @@
 //!
 //! What runs distributed today (`mpirun -n P fpic run`, feature `mpi`): the beam
 //! deposition (rays split evenly over the ranks, per-cell deposits summed exactly as
-//! integer energy quanta, so every rank holds the bit-identical field of one rank) and
-//! the global decisions of the stepper (interrupt, checkpoint). The particle state, the
-//! hydro, strength, damage and the thermal stages are *replicated*: every rank advances
-//! the whole domain with the same deterministic code, so dt, histories, peaks and the
-//! verdict agree across ranks without communication. Rank 0 alone writes the outputs.
-//! The block decomposition of the hydro with ghost exchange and particle migration is
-//! not implemented (see `describe_decomposition` and docs/mpi.md).
+//! integer energy quanta, so every rank holds the bit-identical field of one rank), the
+//! preliminary and main step of the hydro with the strength update (on slabs along one
+//! axis, `slab::DecomposedHydro`) and the global decisions of the stepper (interrupt,
+//! checkpoint). The particle state stays replicated, and split/merge, EOS, damage, the
+//! thermal stage and the diagnostics run on every rank with the same deterministic
+//! code, so dt, histories, peaks and the verdict are those of one rank bit for bit. Rank 0
+//! alone writes the outputs. The distributed state with ghost exchange and migration
+//! (`slab::Halo`) runs the hydro benchmark (see docs/mpi.md).
 
 use crate::grid::Grid;
 use std::cell::RefCell;
@@ -18,6 +19,7 @@ use std::rc::Rc;
 
 #[cfg(feature = "mpi")]
 pub mod mpi;
+pub mod slab;
 pub mod sweep;
 
 /// Ghost layers of the FPIC stencil (the paper uses 4).
@@ -37,6 +39,9 @@ pub trait Comm {
     fn broadcast_bytes(&self, root: usize, data: &mut Vec<u8>);
     /// Element-wise sum over ranks in place (integers: exact, order-free).
     fn sum_u64(&self, v: &mut [u64]);
+    /// Send `data` to `dest` and return what `src` sent to this rank (one step of a shift
+    /// along a line or ring of ranks; None: no partner on that side).
+    fn exchange_bytes(&self, dest: Option<usize>, data: &[u8], src: Option<usize>) -> Vec<u8>;
 
     /// Every rank's values, in rank order.
     fn all_gather_f64(&self, x: &[f64]) -> Vec<Vec<f64>> {
@@ -87,6 +92,13 @@ impl Comm for Serial {
     }
     fn broadcast_bytes(&self, _root: usize, _data: &mut Vec<u8>) {}
     fn sum_u64(&self, _v: &mut [u64]) {}
+    fn exchange_bytes(&self, dest: Option<usize>, data: &[u8], src: Option<usize>) -> Vec<u8> {
+        if dest.is_some() && src.is_some() {
+            data.to_vec()
+        } else {
+            Vec::new()
+        }
+    }
 }
 
 thread_local! {
@@ -198,8 +210,7 @@ pub fn describe_decomposition(grid: &Grid, ranks: usize) -> String {
     }
     // a hydro exchange moves ~10 f64 per ghost cell (velocity, pressure, density, energy, sizes)
     s += &format!("# ghost traffic per hydro exchange: {} cells in all, {:.2} MiB (10 doubles per cell), largest rank {:.2} MiB\n", total, total as f64 * 80.0 / 1048576.0, max_ghost as f64 * 80.0 / 1048576.0);
-    s += "# note: with the `mpi` feature, `mpirun -n N fpic run` distributes the beam deposition over the ranks;\n";
-    s += "#       the hydro and thermal stages are replicated on every rank (this block decomposition is not used yet)\n";
+    s += "# (the 3D block split above is the design for large rank counts; `fpic run` uses the slabs below)\n";
     s
 }
 

@@ -93,4 +93,28 @@ impl Comm for MpiComm {
         let send = v.to_vec();
         self.world.all_reduce_into(&send[..], v, mpi::collective::SystemOperation::sum());
     }
+    fn exchange_bytes(&self, dest: Option<usize>, data: &[u8], src: Option<usize>) -> Vec<u8> {
+        let at = |r: usize| self.world.process_at_rank(r as i32);
+        match (dest, src) {
+            (Some(d), Some(s)) => {
+                let mut n = 0u64;
+                mpi::point_to_point::send_receive_into(&(data.len() as u64), &at(d), &mut n, &at(s));
+                let mut buf = vec![0u8; n as usize];
+                mpi::point_to_point::send_receive_into(data, &at(d), &mut buf[..], &at(s));
+                buf
+            }
+            (Some(d), None) => {
+                at(d).send(&(data.len() as u64));
+                at(d).send(data);
+                Vec::new()
+            }
+            (None, Some(s)) => {
+                let (n, _) = at(s).receive::<u64>();
+                let mut buf = vec![0u8; n as usize];
+                at(s).receive_into(&mut buf[..]);
+                buf
+            }
+            (None, None) => Vec::new(),
+        }
+    }
 }

@@ -40,13 +40,25 @@ impl DeviatorUpdate for StrengthHook {
 }
 
 /// The hydro stage of a scene.
+/// Under mpirun the hydro's preliminary and main step run on slabs when the grid allows
+/// (`parallel::slab::plan_axis`), replicated otherwise.
 pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>, String> {
     let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
-    let mut h = HydroStage::new(&s.target.domain.grid(), &s.target.materials, params)?;
-    if plan.strength {
-        h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));
+    let make = |g: &crate::grid::Grid| -> Result<HydroStage, String> {
+        let mut h = HydroStage::new(g, &s.target.materials, params.clone())?;
+        if plan.strength {
+            h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));
+        }
+        Ok(h)
+    };
+    let grid = s.target.domain.grid();
+    let comm = crate::parallel::world();
+    if comm.size() > 1 {
+        if let Ok(axis) = crate::parallel::slab::plan_axis(&grid, comm.size()) {
+            return Ok(Box::new(crate::parallel::slab::DecomposedHydro::new(&grid, axis, comm.size(), comm.rank(), make)?));
+        }
     }
-    Ok(Box::new(h))
+    Ok(Box::new(make(&grid)?))
 }
 
 /// Kanel et al. (1996) porosity growth per particle after each hydro step; a fractured

@@ -3,7 +3,9 @@
 #   1. fpic-mpi-check under mpirun: reductions and the distributed tridiagonal sweep;
 #   2. each scene below run on one rank and under `mpirun -n $RANKS`: every peak, criterion
 #      value, deposited energy, history.csv entry and results.h5 cell field must agree
-#      within 1e-10 relative, with the same verdict (compare.py).
+#      within 1e-10 relative, with the same verdict (compare.py). `fpic check --ranks`
+#      says which stages run decomposed: the hydro of `decay` (z slabs), `sod` (x slabs)
+#      and `default` (with strength) does.
 # Usage: tests/mpi/compare.sh [RANKS [CASE...]]   (default 2 ranks, every case; more ranks
 # than cores run oversubscribed)
 set -euo pipefail
@@ -27,6 +29,8 @@ cases=(
   "default||target.domain.cell=\"0.8 mm\""
   "beam-thin-slab|validation/beam-thin-slab/scene.toml|target.domain.cell=\"0.25 mm\""
   "thermal-pulse-train|validation/thermal-pulse-train/scene.toml|"
+  "decay|tests/mpi/decay.toml|"
+  "sod|validation/hydro-sod/scene.toml|"
 )
 for c in "${cases[@]}"; do
   IFS='|' read -r name scene set <<<"$c"

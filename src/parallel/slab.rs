@@ -1,0 +1,683 @@
+//! Slab decomposition of the hydro stage (issue 9, METHOD.md §5): the grid is cut along
+//! one axis into one block of cells per rank; a rank owns the particles sorted into its
+//! block's cells and runs the unchanged hydro kernels (`hydro::HydroStage`) on its block
+//! plus `GHOST` layers of the neighbours' cells on each side (overlapping blocks, the
+//! paper's "overlap layers of 4 cells"). The ghost layers carry copies of the neighbours'
+//! particles, so the node sums, the node classification, the free-surface floors and the
+//! split/merge near a block face see every particle they see on one rank, and a rank's
+//! own cells come out as on one rank; what the truncated ghost region gets wrong near its
+//! outer face never reaches the own cells within one step (the stencil chain of a step,
+//! particles → nodes → viscosity → nodes → particles, spans three cells, the remap one
+//! more: tests `halo_slabs_match_one_rank`). After each step the ghost copies are thrown
+//! away and refreshed from their owners; particles that moved into a neighbour's cells
+//! are in its ghost layers and become its own (migration).
+//!
+//! Bit-identical to one rank: the node scatter adds the particles of a z-layer in cell
+//! order and the layers of even index before the odd ones; a block keeps the cell order
+//! of the whole grid, and on z slabs its first layer has even index (one more ghost
+//! layer below when needed), so every node gets its contributions in the same order.
+//! The scatter remap sums a cell's pieces in source-layer order and by rows in bands
+//! that depend on the row count ny: x and z slabs keep that order, y slabs do not.
+//!
+//! Two drivers:
+//! - [`DecomposedHydro`] (`fpic run` under mpirun): the state stays replicated (every
+//!   rank holds all particles, so outputs, histories, criteria and the other stages are
+//!   unchanged); split/merge, EOS and dt run replicated; the preliminary and main step
+//!   (`HydroStage::advance`, the scatter, node and particle passes) run on the rank's slab
+//!   and the advanced fields of the own particles are all-gathered. Bit-identical to one
+//!   rank (the slab grid keeps the whole grid's origin, see `Slab::grid_from_origin`).
+//!   Its node arrays span the cells below the slab too (empty): memory and the per-node
+//!   passes stay those of the whole grid on the last rank.
+//!   [`Halo`] shifts the origin to the slab: bit-identical only when the origin of every
+//!   slab is exact in binary (as in its test), within round-off otherwise.
+//! - [`Halo`] (`fpic bench hydro` under mpirun): the state is distributed; each rank holds
+//!   only its block and ghosts, runs the whole step on them and exchanges the ghost layers
+//!   with its two neighbours (z slabs).
+
+use super::{block_range, Comm, GHOST};
+use crate::grid::{Boundary, Grid};
+use crate::hydro::stage::particle_state;
+use crate::hydro::HydroStage;
+use crate::particles::Particles;
+use crate::solver::stage::{DtLimit, FieldId, Stage, StageError, State};
+use std::ops::Range;
+
+/// Ghost layers of the distributed state ([`Halo`]), where each step runs whole on a slab:
+/// the remap gets the cell next to the slab's outer face wrong (its sources beyond are
+/// missing), a sliver absorbed there one more, and the preliminary and main step carry an
+/// error three cells further (node sums → viscosity → node forces → particles, and the
+/// floored free-surface nodes one more): 5 layers keep the own cells exact (4 do not:
+/// `halo_slabs_match_one_rank` fails at the second step).
+pub const HALO_GHOST: usize = 5;
+
+/// One rank's slab: own cells `lo..hi` along `axis`, local grid cells `glo..ghi` (own
+/// plus ghost layers, clipped at the domain on a non-periodic axis; may reach past it on
+/// a periodic one, where the ghosts wrap).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slab {
+    pub axis: usize,
+    pub lo: i64,
+    pub hi: i64,
+    pub glo: i64,
+    pub ghi: i64,
+}
+
+impl Slab {
+    /// Slab `rank` of `ranks` along `axis` with `ghost` layers; a z slab starts at an even
+    /// layer (see the module doc).
+    pub fn new(grid: &Grid, axis: usize, ranks: usize, rank: usize, ghost: usize) -> Slab {
+        let n = grid.n[axis] as i64;
+        let (lo, hi) = block_range(grid.n[axis], ranks, rank);
+        let (lo, hi) = (lo as i64, hi as i64);
+        let periodic = grid.boundary[axis] == Boundary::Periodic && ranks > 1;
+        let g = ghost as i64;
+        let (mut glo, mut ghi) = if periodic { (lo - g, hi + g) } else { ((lo - g).max(0), (hi + g).min(n)) };
+        if axis == 2 && glo.rem_euclid(2) == 1 {
+            glo -= 1;
+        }
+        if !periodic {
+            glo = glo.max(0);
+            ghi = ghi.min(n);
+        }
+        Slab { axis, lo, hi, glo, ghi }
+    }
+    /// The grid of the slab (own and ghost cells). A periodic decomposed axis becomes
+    /// free: its ghosts come from the other end.
+    pub fn grid(&self, g: &Grid) -> Grid {
+        let a = self.axis;
+        let mut l = g.clone();
+        l.origin[a] = g.origin[a] + self.glo as f64 * g.dx[a];
+        l.n[a] = (self.ghi - self.glo) as usize;
+        if g.boundary[a] == Boundary::Periodic && l.n[a] != g.n[a] {
+            l.boundary[a] = Boundary::Free;
+        }
+        l
+    }
+    /// The grid of cells `0..ghi` along the axis (non-periodic), with the whole grid's
+    /// origin: a particle's stencil weights (x − origin)/Δx are then the same bits as on
+    /// the whole grid (a shifted origin rounds them differently); the cells below `glo`
+    /// stay empty.
+    pub fn grid_from_origin(&self, g: &Grid) -> Grid {
+        let mut l = g.clone();
+        l.n[self.axis] = self.ghi as usize;
+        l
+    }
+    /// Own cells in local indices along the axis.
+    fn own_local(&self) -> Range<usize> {
+        (self.lo - self.glo) as usize..(self.hi - self.glo) as usize
+    }
+}
+
+/// Particle index ranges of the cells whose coordinate along `axis` is in `c`, in cell
+/// order (`cs`: per-cell particle ranges of a cell-sorted store on `g`).
+pub fn runs(g: &Grid, cs: &[u32], axis: usize, c: Range<usize>) -> Vec<Range<usize>> {
+    let [nx, ny, nz] = g.n;
+    let mut out: Vec<Range<usize>> = Vec::new();
+    let mut push = |a: usize, b: usize| {
+        let r = cs[a] as usize..cs[b] as usize;
+        match out.last_mut() {
+            Some(l) if l.end == r.start => l.end = r.end,
+            _ => out.push(r),
+        }
+    };
+    match axis {
+        0 => {
+            for k in 0..nz {
+                for j in 0..ny {
+                    push(g.idx(c.start, j, k), g.idx(c.start, j, k) + c.len());
+                }
+            }
+        }
+        1 => {
+            for k in 0..nz {
+                push(g.idx(0, c.start, k), g.idx(0, c.start, k) + c.len() * nx);
+            }
+        }
+        _ => push(c.start * nx * ny, c.end * nx * ny),
+    }
+    out.retain(|r| !r.is_empty());
+    out
+}
+
+/// Per-cell particle ranges of the store that `runs(g, cs, axis, c)` selects, on the
+/// grid of the cells `span` ⊇ `c` along `axis` (the cells of `span` outside `c` empty).
+fn local_cell_start(g: &Grid, cs: &[u32], axis: usize, c: Range<usize>, span: Range<usize>) -> Vec<u32> {
+    let mut n = g.n;
+    n[axis] = span.len();
+    let mut out = Vec::with_capacity(n[0] * n[1] * n[2] + 1);
+    let mut at = 0u32;
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                let mut ix = [i, j, k];
+                ix[axis] += span.start;
+                out.push(at);
+                if c.contains(&ix[axis]) {
+                    let q = g.idx(ix[0], ix[1], ix[2]);
+                    at += cs[q + 1] - cs[q];
+                }
+            }
+        }
+    }
+    out.push(at);
+    out
+}
+
+/// Every f64 field of the store (the optional blocks when present).
+fn f64_fields(p: &Particles) -> Vec<&Vec<f64>> {
+    let mut v: Vec<&Vec<f64>> = Vec::new();
+    v.extend(p.x.iter());
+    v.extend(p.h.iter());
+    v.extend([&p.mass, &p.rho, &p.e, &p.p, &p.c]);
+    v.extend(p.u.iter());
+    v.push(&p.temperature);
+    if let Some(s) = &p.strength {
+        v.extend(s.s.iter());
+        v.push(&s.eps_p);
+    }
+    if let Some(d) = &p.damage {
+        v.extend([&d.vp, &d.sigma_max]);
+    }
+    v
+}
+
+/// `f64_fields`, mutable, same order.
+fn f64_fields_mut(p: &mut Particles) -> Vec<&mut Vec<f64>> {
+    let Particles { x, h, mass, rho, e, p: pr, c, u, temperature, strength, damage, .. } = p;
+    let mut v: Vec<&mut Vec<f64>> = Vec::new();
+    v.extend(x.iter_mut());
+    v.extend(h.iter_mut());
+    v.extend([mass, rho, e, pr, c]);
+    v.extend(u.iter_mut());
+    v.push(temperature);
+    if let Some(s) = strength {
+        v.extend(s.s.iter_mut());
+        v.push(&mut s.eps_p);
+    }
+    if let Some(d) = damage {
+        v.extend([&mut d.vp, &mut d.sigma_max]);
+    }
+    v
+}
+
+/// The fields `HydroStage::advance` writes: position, size, density, total energy,
+/// velocity, and the deviator and plastic strain with strength.
+fn advanced_mut(p: &mut Particles) -> Vec<&mut Vec<f64>> {
+    let Particles { x, h, rho, e, u, strength, .. } = p;
+    let mut v: Vec<&mut Vec<f64>> = Vec::new();
+    v.extend(x.iter_mut());
+    v.extend(h.iter_mut());
+    v.extend([rho, e]);
+    v.extend(u.iter_mut());
+    if let Some(s) = strength {
+        v.extend(s.s.iter_mut());
+        v.push(&mut s.eps_p);
+    }
+    v
+}
+
+/// Replace `dst` by the particles of `src` in `runs` (every field, same order).
+fn copy_runs(src: &Particles, runs: &[Range<usize>], dst: &mut Particles) {
+    let n: usize = runs.iter().map(|r| r.len()).sum();
+    if dst.strength.is_some() != src.strength.is_some() || dst.damage.is_some() != src.damage.is_some() {
+        *dst = src.clone_shape();
+    }
+    let cat = |v: &mut Vec<f64>, s: &Vec<f64>| {
+        v.clear();
+        v.reserve(n);
+        for r in runs {
+            v.extend_from_slice(&s[r.clone()]);
+        }
+    };
+    dst.body.clear();
+    dst.material.clear();
+    for r in runs {
+        dst.body.extend_from_slice(&src.body[r.clone()]);
+        dst.material.extend_from_slice(&src.material[r.clone()]);
+    }
+    if let (Some(d), Some(s)) = (dst.damage.as_mut(), src.damage.as_ref()) {
+        d.fractured.clear();
+        for r in runs {
+            d.fractured.extend_from_slice(&s.fractured[r.clone()]);
+        }
+    }
+    for (v, s) in f64_fields_mut(dst).into_iter().zip(f64_fields(src)) {
+        cat(v, s);
+    }
+}
+
+/// Whether and how a scene's hydro runs decomposed on `ranks` ranks: the slab axis, or
+/// why it stays replicated.
+pub fn plan_axis(grid: &Grid, ranks: usize) -> Result<usize, String> {
+    // the longest axis that is not periodic (a periodic one would add its wrap copies in
+    // another order than one rank does)
+    let mut best: Option<usize> = None;
+    for a in 0..3 {
+        if grid.boundary[a] != Boundary::Periodic && best.is_none_or(|b| grid.n[a] > grid.n[b]) {
+            best = Some(a);
+        }
+    }
+    let Some(a) = best else { return Err("every axis is periodic".into()) };
+    if grid.n[a] < ranks * GHOST {
+        return Err(format!("{} cells along {} are fewer than {} ranks × {GHOST} ghost layers", grid.n[a], ["x", "y", "z"][a], ranks));
+    }
+    Ok(a)
+}
+
+/// Text for `fpic check --ranks N`: which stages of the plan run decomposed on `ranks`
+/// ranks and which stay replicated, and the traffic per step.
+pub fn describe(grid: &Grid, ranks: usize, plan: &crate::solver::Plan, particles: usize) -> String {
+    let mut s = format!("# stages under `mpirun -n {ranks} fpic run`:\n");
+    if plan.hydro {
+        match plan_axis(grid, ranks) {
+            Ok(a) => {
+                let ax = ["x", "y", "z"][a];
+                let doubles = if plan.strength { 18 } else { 11 };
+                s += &format!("#   hydro{}: preliminary and main step decomposed into {ranks} slabs along {ax} with {GHOST} ghost layers:\n", if plan.strength { " + strength" } else { "" });
+                for r in 0..ranks {
+                    let sl = Slab::new(grid, a, ranks, r, GHOST);
+                    s += &format!("#     rank {r:>4}: {ax} cells {}..{} (with ghosts {}..{})\n", sl.lo, sl.hi, sl.glo, sl.ghi);
+                }
+                s += "#     split/merge, EOS and the CFL limit replicated on every rank (state replicated)\n";
+                s += &format!("#     per step: all-gather of {doubles} doubles per particle, {:.2} MiB received per rank\n", (particles * doubles * 8) as f64 * (ranks - 1) as f64 / ranks as f64 / 1048576.0);
+            }
+            Err(why) => s += &format!("#   hydro: replicated on every rank ({why})\n"),
+        }
+    }
+    if plan.deposition {
+        s += "#   deposition: rays split over the ranks, deposits summed exactly (integer quanta)\n";
+    }
+    if plan.damage {
+        s += "#   damage: replicated\n";
+    }
+    if plan.thermal {
+        s += "#   thermal: replicated\n";
+    }
+    s += "#   diagnostics, histories, verdict: replicated (identical on every rank); output written by rank 0\n";
+    s
+}
+
+/// The hydro stage under mpirun with a replicated state: split/merge, EOS and dt on every
+/// rank, the preliminary and main step on the rank's slab (see the module doc).
+pub struct DecomposedHydro {
+    /// Split/merge, EOS, dt, caches and the boundary losses, on the whole state.
+    whole: HydroStage,
+    /// The preliminary and main step on the slab.
+    local: HydroStage,
+    slabs: Vec<Slab>,
+    rank: usize,
+    /// The slab's particles (reused).
+    buf: Particles,
+}
+
+impl DecomposedHydro {
+    /// `make(grid)` builds a hydro stage for a grid (the whole and the slab's).
+    pub fn new(grid: &Grid, axis: usize, ranks: usize, rank: usize, make: impl Fn(&Grid) -> Result<HydroStage, String>) -> Result<DecomposedHydro, String> {
+        let slabs: Vec<Slab> = (0..ranks).map(|r| Slab::new(grid, axis, ranks, r, GHOST)).collect();
+        let local = make(&slabs[rank].grid_from_origin(grid))?;
+        Ok(DecomposedHydro { whole: make(grid)?, local, slabs, rank, buf: Particles::default() })
+    }
+
+    /// The slab's advance; false when it found a violation.
+    fn advance_slab(&mut self, grid: &Grid, parts: &Particles, dt: f64) -> bool {
+        let sl = self.slabs[self.rank];
+        let cs = self.whole.cell_start();
+        let c = sl.glo as usize..sl.ghi as usize;
+        let r = runs(grid, cs, sl.axis, c.clone());
+        copy_runs(parts, &r, &mut self.buf);
+        self.local.set_cache(local_cell_start(grid, cs, sl.axis, c, 0..sl.ghi as usize));
+        self.local.advance(&sl.grid_from_origin(grid), &mut self.buf, dt).is_ok()
+    }
+
+    /// The advanced fields of the own particles of every rank into `parts`.
+    fn gather(&mut self, comm: &dyn Comm, grid: &Grid, parts: &mut Particles) {
+        let sl = self.slabs[self.rank];
+        let lg = sl.grid_from_origin(grid);
+        let lcs = self.local.cell_start().to_vec();
+        let mine = runs(&lg, &lcs, sl.axis, sl.lo as usize..sl.hi as usize);
+        let mut bytes = Vec::new();
+        for v in advanced_mut(&mut self.buf) {
+            for r in &mine {
+                for x in &v[r.clone()] {
+                    bytes.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+        }
+        let all = comm.all_gather_bytes(&bytes);
+        let cs = self.whole.cell_start().to_vec();
+        for (r, b) in all.iter().enumerate() {
+            let s = self.slabs[r];
+            let theirs = runs(grid, &cs, s.axis, s.lo as usize..s.hi as usize);
+            let mut words = b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
+            for v in advanced_mut(parts) {
+                for q in &theirs {
+                    for (x, w) in v[q.clone()].iter_mut().zip(&mut words) {
+                        *x = w;
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Stage for DecomposedHydro {
+    fn name(&self) -> &'static str {
+        "hydro"
+    }
+    fn reads(&self) -> &'static [FieldId] {
+        self.whole.reads()
+    }
+    fn writes(&self) -> &'static [FieldId] {
+        self.whole.writes()
+    }
+    fn dt_limit(&self, state: &State) -> Option<DtLimit> {
+        self.whole.dt_limit(state)
+    }
+    fn invalidate(&mut self) {
+        self.whole.invalidate();
+    }
+    fn cache(&self) -> Vec<u32> {
+        self.whole.cache()
+    }
+    fn set_cache(&mut self, cache: Vec<u32>) {
+        self.whole.set_cache(cache);
+    }
+    fn run(&mut self, state: &mut State, dt: f64) -> Result<(), StageError> {
+        let comm = super::world();
+        let before = self.whole.lost.lost_energy;
+        self.whole.prepare(&state.grid, &mut state.particles);
+        state.boundary_energy_loss += self.whole.lost.lost_energy - before;
+        let ok = self.advance_slab(&state.grid, &state.particles, dt);
+        let [bad] = super::any(&*comm, [!ok]);
+        if !bad {
+            self.gather(&*comm, &state.grid, &mut state.particles);
+            return Ok(());
+        }
+        // a violation on some slab (own or ghost particle): the whole step as on one rank
+        // on every rank, which reports the violation one rank reports
+        match self.whole.advance(&state.grid, &mut state.particles, dt) {
+            Ok(()) => Ok(()),
+            Err(v) => {
+                let p = &state.particles;
+                let cell = if v.particle < p.len() { state.grid.cell_of([p.x[0][v.particle], p.x[1][v.particle], p.x[2][v.particle]]) } else { None };
+                Err(StageError::Violation { what: v.what, particle: v.particle, cell, time: state.time, state: particle_state(p, v.particle) })
+            }
+        }
+    }
+}
+
+/// The ghost exchange of a distributed state on z slabs: each rank holds the particles of
+/// its slab's cells (own and ghost), sorted by cell.
+pub struct Halo {
+    pub slab: Slab,
+    /// Lower and upper neighbour ranks (None at a non-periodic domain face).
+    pub lower: Option<usize>,
+    pub upper: Option<usize>,
+    /// Layers of the lower neighbour's slab that are this rank's lower ghosts, and of the
+    /// upper one's (their own layers nearest this block).
+    slabs: Vec<Slab>,
+    /// Domain length along z (m), for the positions of ghosts across a periodic face.
+    length: f64,
+    /// Bytes sent and received by `exchange` so far.
+    pub sent: u64,
+    pub received: u64,
+}
+
+impl Halo {
+    /// The halo of `rank` of `ranks` on `grid` (z slabs, `ghost` layers). Errors when a
+    /// block is thinner than its ghost layers (they would need a second neighbour).
+    pub fn new(grid: &Grid, ranks: usize, rank: usize, ghost: usize) -> Result<Halo, String> {
+        let slabs: Vec<Slab> = (0..ranks).map(|r| Slab::new(grid, 2, ranks, r, ghost)).collect();
+        for s in &slabs {
+            if (s.hi - s.lo) < (ghost as i64 + 1) {
+                return Err(format!("a z block of {} layers is thinner than {} ghost layers + 1", s.hi - s.lo, ghost));
+            }
+        }
+        let periodic = grid.boundary[2] == Boundary::Periodic && ranks > 1;
+        let lower = if rank > 0 { Some(rank - 1) } else if periodic { Some(ranks - 1) } else { None };
+        let upper = if rank + 1 < ranks { Some(rank + 1) } else if periodic { Some(0) } else { None };
+        Ok(Halo { slab: slabs[rank], lower, upper, slabs, length: grid.dx[2] * grid.n[2] as f64, sent: 0, received: 0 })
+    }
+
+    /// Own particles (local indices) of a store on the slab grid `lg` with ranges `cs`.
+    pub fn own(&self, lg: &Grid, cs: &[u32]) -> Range<usize> {
+        let layer = lg.n[0] * lg.n[1];
+        let o = self.slab.own_local();
+        cs[o.start * layer] as usize..cs[o.end * layer] as usize
+    }
+
+    /// The messages to the lower and the upper neighbour: the own layers nearest each
+    /// that are its ghosts (empty without that neighbour).
+    pub fn packs(&self, lg: &Grid, parts: &Particles, cs: &[u32]) -> (Vec<u8>, Vec<u8>) {
+        let layer = lg.n[0] * lg.n[1];
+        let o = self.slab.own_local();
+        let to_lower = self.lower.map(|r| (self.slabs[r].ghi - self.slab.lo) as usize);
+        let to_upper = self.upper.map(|r| (self.slab.hi - self.slabs[r].glo) as usize);
+        let pl = to_lower.map(|k| pack(parts, cs, layer, o.start..o.start + k)).unwrap_or_default();
+        let pu = to_upper.map(|k| pack(parts, cs, layer, o.end - k..o.end)).unwrap_or_default();
+        (pl, pu)
+    }
+
+    /// Refresh the ghost layers after a step: send the own layers the neighbours need,
+    /// receive theirs, and rebuild `parts` (sorted by cell) and its ranges `cs` as
+    /// [lower ghosts | own | upper ghosts].
+    pub fn exchange(&mut self, comm: &dyn Comm, lg: &Grid, parts: &mut Particles, cs: &mut Vec<u32>) {
+        let layer = lg.n[0] * lg.n[1];
+        let o = self.slab.own_local();
+        let (pack_lower, pack_upper) = self.packs(lg, parts, cs);
+        // shift up (send to the upper neighbour, receive from the lower), then down
+        let from_lower = comm.exchange_bytes(self.upper, &pack_upper, self.lower);
+        let from_upper = comm.exchange_bytes(self.lower, &pack_lower, self.upper);
+        self.sent += (pack_lower.len() + pack_upper.len()) as u64;
+        self.received += (from_lower.len() + from_upper.len()) as u64;
+        let me = self.slab;
+        let shift = |r: Option<usize>, below: bool| -> f64 {
+            match r.map(|r| self.slabs[r]) {
+                Some(s) if below && s.lo > me.lo => -self.length,
+                Some(s) if !below && s.lo < me.lo => self.length,
+                _ => 0.0,
+            }
+        };
+        let (sl, su) = (shift(self.lower, true), shift(self.upper, false));
+        let own = cs[o.start * layer] as usize..cs[o.end * layer] as usize;
+        let own_cs: Vec<u32> = cs[o.start * layer..o.end * layer + 1].iter().map(|&c| c - own.start as u32).collect();
+        let mut next = parts.clone_shape();
+        let mut ncs: Vec<u32> = Vec::with_capacity(cs.len());
+        let mut at = 0u32;
+        let mut add_counts = |counts: &[u32], ncs: &mut Vec<u32>| {
+            for &c in counts {
+                ncs.push(at);
+                at += c;
+            }
+        };
+        let lo_ghost = o.start * layer;
+        let hi_ghost = (lg.n[2] - o.end) * layer;
+        let l = unpack(&from_lower, lo_ghost, parts, sl);
+        add_counts(&l.0, &mut ncs);
+        append(&mut next, &l.1, 0..l.1.len());
+        let own_counts: Vec<u32> = own_cs.windows(2).map(|w| w[1] - w[0]).collect();
+        add_counts(&own_counts, &mut ncs);
+        append(&mut next, parts, own);
+        let u = unpack(&from_upper, hi_ghost, parts, su);
+        add_counts(&u.0, &mut ncs);
+        append(&mut next, &u.1, 0..u.1.len());
+        ncs.push(at);
+        *parts = next;
+        *cs = ncs;
+    }
+}
+
+/// Append particles `r` of `src` to `dst` (every field).
+fn append(dst: &mut Particles, src: &Particles, r: Range<usize>) {
+    dst.body.extend_from_slice(&src.body[r.clone()]);
+    dst.material.extend_from_slice(&src.material[r.clone()]);
+    if let (Some(d), Some(s)) = (dst.damage.as_mut(), src.damage.as_ref()) {
+        d.fractured.extend_from_slice(&s.fractured[r.clone()]);
+    }
+    for (v, s) in f64_fields_mut(dst).into_iter().zip(f64_fields(src)) {
+        v.extend_from_slice(&s[r.clone()]);
+    }
+}
+
+/// Bytes of the particles in local z-layers `layers`: the per-cell counts, then every
+/// field of the particles.
+fn pack(p: &Particles, cs: &[u32], layer: usize, layers: Range<usize>) -> Vec<u8> {
+    let c0 = layers.start * layer;
+    let c1 = layers.end * layer;
+    let r = cs[c0] as usize..cs[c1] as usize;
+    let mut b = Vec::with_capacity((c1 - c0) * 4 + r.len() * 8 * 24);
+    for c in c0..c1 {
+        b.extend_from_slice(&(cs[c + 1] - cs[c]).to_le_bytes());
+    }
+    for q in r.clone() {
+        b.extend_from_slice(&p.body[q].to_le_bytes());
+        b.extend_from_slice(&p.material[q].to_le_bytes());
+    }
+    if let Some(d) = &p.damage {
+        b.extend_from_slice(&d.fractured[r.clone()]);
+    }
+    for v in f64_fields(p) {
+        for x in &v[r.clone()] {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    b
+}
+
+/// The per-cell counts of `cells` cells and the particles of a `pack` message (shaped
+/// like `like`, positions shifted by `dz` along z).
+fn unpack(b: &[u8], cells: usize, like: &Particles, dz: f64) -> (Vec<u32>, Particles) {
+    let mut out = like.clone_shape();
+    if b.is_empty() {
+        return (vec![0; cells], out);
+    }
+    let u32s = |s: &[u8]| u32::from_le_bytes(s.try_into().unwrap_or([0; 4]));
+    let counts: Vec<u32> = b[..cells * 4].chunks_exact(4).map(u32s).collect();
+    let n: usize = counts.iter().map(|&c| c as usize).sum();
+    let mut at = cells * 4;
+    for _ in 0..n {
+        out.body.push(u16::from_le_bytes([b[at], b[at + 1]]));
+        out.material.push(u16::from_le_bytes([b[at + 2], b[at + 3]]));
+        at += 4;
+    }
+    if let Some(d) = out.damage.as_mut() {
+        d.fractured.extend_from_slice(&b[at..at + n]);
+        at += n;
+    }
+    for (k, v) in f64_fields_mut(&mut out).into_iter().enumerate() {
+        v.extend(b[at..at + 8 * n].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))));
+        at += 8 * n;
+        if k == 2 && dz != 0.0 {
+            for x in v.iter_mut() {
+                *x += dz;
+            }
+        }
+    }
+    (counts, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hydro::HydroParams;
+    use crate::particles::init::{fill, CellInit};
+    use crate::validate::hydro::gas;
+    use std::cell::Cell;
+
+    /// A hot dense gas block releasing into vacuum, off the cell faces (free surfaces,
+    /// floored nodes, slivers, matter leaving through the free x faces), with a
+    /// discontinuity across the slab faces and a shear flow, on `g` (a slab of `whole`
+    /// or the whole grid).
+    fn fill_block(whole: &Grid, g: &Grid, st: &HydroStage) -> Particles {
+        let zl = whole.n[2] as f64 * whole.dx[2];
+        fill(g, &st.eos, |x| {
+            let inside = x[0] > 0.13 && x[0] < 0.41 && x[2] > 0.07 && x[2] < zl - 0.11;
+            let hot = x[2] < 0.3 * zl || x[2] > 0.61 * zl;
+            inside.then(|| CellInit { body: 0, material: 0, rho: if hot { 1.0 } else { 0.125 }, e_internal: if hot { 2.5 } else { 2.0 }, u: [0.0, 0.0, 0.3 * x[0]] })
+        })
+        .unwrap()
+    }
+
+    /// In-process message passing: `exchange_bytes` returns what rank `src` packed for
+    /// this phase (first call: its message up, second: down).
+    struct InProcess<'a> {
+        packs: &'a [(Vec<u8>, Vec<u8>)],
+        calls: Cell<usize>,
+    }
+    impl Comm for InProcess<'_> {
+        fn rank(&self) -> usize {
+            0
+        }
+        fn size(&self) -> usize {
+            1
+        }
+        fn barrier(&self) {}
+        fn all_gather_bytes(&self, data: &[u8]) -> Vec<Vec<u8>> {
+            vec![data.to_vec()]
+        }
+        fn broadcast_bytes(&self, _root: usize, _data: &mut Vec<u8>) {}
+        fn sum_u64(&self, _v: &mut [u64]) {}
+        fn exchange_bytes(&self, _dest: Option<usize>, _data: &[u8], src: Option<usize>) -> Vec<u8> {
+            let k = self.calls.get();
+            self.calls.set(k + 1);
+            match src {
+                Some(r) if k == 0 => self.packs[r].1.clone(),
+                Some(r) => self.packs[r].0.clone(),
+                None => Vec::new(),
+            }
+        }
+    }
+
+    /// The own particles of every slab, in rank order, are the one-rank particles bit for
+    /// bit after each of 12 steps, on 2 and 3 z slabs with `HALO_GHOST` layers (free x faces,
+    /// periodic y, walls in z).
+    #[test]
+    fn halo_slabs_match_one_rank() {
+        let mut g = Grid::new([0.0; 3], [1.0 / 16.0; 3], [10, 3, 30]);
+        g.boundary = [Boundary::Free, Boundary::Periodic, Boundary::Wall];
+        let mats = vec![gas(1.4)];
+        let make = |g: &Grid| HydroStage::new(g, &mats, HydroParams::default()).unwrap();
+        for ranks in [2usize, 3] {
+            let mut one = make(&g);
+            let mut p1 = fill_block(&g, &g, &one);
+            let mut halos: Vec<Halo> = (0..ranks).map(|r| Halo::new(&g, ranks, r, HALO_GHOST).unwrap()).collect();
+            let mut ranks_st: Vec<(Grid, HydroStage, Particles)> = halos
+                .iter()
+                .map(|h| {
+                    let lg = h.slab.grid(&g);
+                    let st = make(&lg);
+                    let p = fill_block(&g, &lg, &st);
+                    (lg, st, p)
+                })
+                .collect();
+            for step in 0..12 {
+                let (dt1, _) = one.cfl_limit(&g, &p1);
+                let dt = ranks_st.iter().map(|(lg, st, lp)| st.cfl_limit(lg, lp).0).fold(f64::INFINITY, f64::min);
+                assert_eq!(dt, dt1, "{ranks} ranks, step {step}: dt");
+                one.step(&g, &mut p1, dt).unwrap();
+                for (lg, st, lp) in ranks_st.iter_mut() {
+                    st.step(lg, lp, dt).unwrap();
+                }
+                let mut cat = p1.clone_shape();
+                for ((lg, st, lp), h) in ranks_st.iter().zip(&halos) {
+                    append(&mut cat, lp, h.own(lg, st.cell_start()));
+                }
+                assert_eq!(cat.len(), p1.len(), "{ranks} ranks, step {step}: particle count");
+                for (k, (a, b)) in f64_fields(&cat).into_iter().zip(f64_fields(&p1)).enumerate() {
+                    for i in 0..a.len() {
+                        assert!(a[i].to_bits() == b[i].to_bits(), "{ranks} ranks, step {step}: field {k} of particle {i}: {} vs {}", a[i], b[i]);
+                    }
+                }
+                assert_eq!(cat.body, p1.body);
+                let packs: Vec<(Vec<u8>, Vec<u8>)> = ranks_st.iter().zip(&halos).map(|((lg, st, lp), h)| h.packs(lg, lp, st.cell_start())).collect();
+                for ((lg, st, lp), h) in ranks_st.iter_mut().zip(halos.iter_mut()) {
+                    let fake = InProcess { packs: &packs, calls: Cell::new(0) };
+                    let mut cs = st.cell_start().to_vec();
+                    h.exchange(&fake, lg, lp, &mut cs);
+                    st.set_cache(cs);
+                }
+            }
+            assert!(one.lost.lost_mass > 0.0, "matter leaves through the free faces");
+        }
+    }
+}
