@@ -451,8 +451,9 @@ impl Halo {
     pub fn packs(&self, lg: &Grid, parts: &Particles, cs: &[u32]) -> (Vec<u8>, Vec<u8>) {
         let layer = lg.n[0] * lg.n[1];
         let o = self.slab.own_local();
-        let to_lower = self.lower.map(|r| (self.slabs[r].ghi - self.slab.lo) as usize);
-        let to_upper = self.upper.map(|r| (self.slab.hi - self.slabs[r].glo) as usize);
+        // the neighbours' ghost layers on this side (their hi is this lo, modulo a period)
+        let to_lower = self.lower.map(|r| (self.slabs[r].ghi - self.slabs[r].hi) as usize);
+        let to_upper = self.upper.map(|r| (self.slabs[r].lo - self.slabs[r].glo) as usize);
         let pl = to_lower.map(|k| pack(parts, cs, layer, o.start..o.start + k)).unwrap_or_default();
         let pu = to_upper.map(|k| pack(parts, cs, layer, o.end - k..o.end)).unwrap_or_default();
         (pl, pu)
