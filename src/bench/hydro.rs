@@ -100,8 +100,9 @@ pub fn run(threads: Option<usize>, strength: bool) -> Vec<serde_json::Value> {
 /// periodic; each rank's block holds one copy of the hot cube) with the state distributed
 /// over z slabs (`parallel::slab::Halo`, `HALO_GHOST` ghost layers exchanged after each
 /// step). Efficiency = particle-steps per second per rank (own particles) over the
-/// one-rank rate, by wall clock and by CPU seconds. Returns rank 0's JSON object (None on
-/// the other ranks).
+/// one-rank rate, by wall clock and by CPU seconds (all of them, and those of the hydro
+/// step alone: on a shared machine a rank waiting for its neighbour polls and burns CPU in
+/// MPI). Returns rank 0's JSON object (None on the other ranks).
 pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_json::Value>, String> {
     use crate::parallel::slab::{Halo, HALO_GHOST};
     let comm = crate::parallel::world();
@@ -111,7 +112,7 @@ pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_j
     // on the calling thread with the global pool (`threads` threads): MPI is called from
     // this thread only
     crate::cli::set_threads(Some(threads));
-    let dist = (|| -> Result<[f64; 6], String> {
+    let dist = (|| -> Result<[f64; 9], String> {
         let dx = 1.0 / n as f64;
         let mut g = Grid::new([0.0; 3], [dx; 3], [n, n, n * ranks]);
         g.boundary = [Boundary::Periodic; 3];
@@ -124,9 +125,24 @@ pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_j
             let (r, pr) = if inside { (1.0, 1.0) } else { (0.125, 0.1) };
             Some(CellInit { body: 0, material: 0, rho: r, e_internal: pr / (0.4 * r), u: [0.0; 3] })
         })?;
+        // CPU seconds of the hydro step (compute) and of the dt reduction and ghost exchange
+        let cpu_parts = std::cell::Cell::new([0.0f64; 2]);
+        let tick = |k: usize, t0: Option<f64>| {
+            let mut c = cpu_parts.get();
+            c[k] += cpu_seconds().zip(t0).map(|(a, b)| a - b).unwrap_or(0.0);
+            cpu_parts.set(c);
+        };
         let do_step = |stage: &mut HydroStage, p: &mut crate::particles::Particles, halo: &mut Halo| -> Result<usize, String> {
-            let dt = comm.min(stage.cfl_limit(&lg, p).0);
+            let c0 = cpu_seconds();
+            let local_dt = stage.cfl_limit(&lg, p).0;
+            tick(0, c0);
+            let c0 = cpu_seconds();
+            let dt = comm.min(local_dt);
+            tick(1, c0);
+            let c0 = cpu_seconds();
             let r = stage.step(&lg, p, dt);
+            tick(0, c0);
+            let c0 = cpu_seconds();
             // every rank stops when one finds a violation
             let [bad] = crate::parallel::any(&*comm, [r.is_err()]);
             if bad {
@@ -136,12 +152,14 @@ pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_j
             let own = halo.own(&lg, &cs).len();
             halo.exchange(&*comm, &lg, p, &mut cs);
             crate::solver::stage::Stage::set_cache(stage, cs);
+            tick(1, c0);
             Ok(own)
         };
         for _ in 0..2 {
             do_step(&mut stage, &mut p, &mut halo)?;
         }
-        let (s0, r0) = (halo.sent, halo.received);
+        cpu_parts.set([0.0; 2]);
+        let (s0, r0, w0) = (halo.sent, halo.received, halo.wait_s);
         comm.barrier();
         let cpu0 = cpu_seconds();
         let t0 = Instant::now();
@@ -151,11 +169,12 @@ pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_j
         }
         let el = t0.elapsed().as_secs_f64();
         let cpu = cpu_seconds().zip(cpu0).map(|(a, b)| a - b).unwrap_or(f64::NAN);
-        Ok([ps as f64, el, cpu, (halo.sent - s0) as f64 / steps as f64, (halo.received - r0) as f64 / steps as f64, p.len() as f64])
+        let cp = cpu_parts.get();
+        Ok([ps as f64, el, cpu, (halo.sent - s0) as f64 / steps as f64, (halo.received - r0) as f64 / steps as f64, p.len() as f64, cp[0], cp[1], halo.wait_s - w0])
     })();
     let mine = match (&one_ok, &dist) {
-        (Some((w, c)), Ok(d)) => vec![1.0, *w, *c, d[0], d[1], d[2], d[3], d[4], d[5]],
-        _ => vec![0.0; 9],
+        (Some((w, c)), Ok(d)) => vec![1.0, *w, *c, d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8]],
+        _ => vec![0.0; 12],
     };
     let all = comm.all_gather_f64(&mine);
     if rank != 0 {
@@ -193,6 +212,10 @@ pub fn run_weak(n: usize, steps: usize, threads: usize) -> Result<Option<serde_j
         "particle_steps_per_cpu_s": per_cpu,
         "one_rank_particle_steps_per_cpu_s": one_c,
         "efficiency_cpu": per_cpu / one_c,
+        "cpu_seconds_step": col(9).iter().sum::<f64>(),
+        "cpu_seconds_dt_reduction_and_exchange": col(10).iter().sum::<f64>(),
+        "efficiency_cpu_step": ps / col(9).iter().sum::<f64>() / one_c,
+        "message_wall_seconds_per_step_per_rank": mean(&col(11)) / steps as f64,
         "local_particles_max": max(&col(8)),
         "bytes_sent_per_step_per_rank": mean(&col(6)),
         "bytes_received_per_step_per_rank": mean(&col(7)),

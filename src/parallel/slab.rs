@@ -421,6 +421,9 @@ pub struct Halo {
     /// Bytes sent and received by `exchange` so far.
     pub sent: u64,
     pub received: u64,
+    /// Wall-clock seconds spent in the message calls of `exchange` so far (transfer and
+    /// waiting for the neighbours; the packing and rebuilding are not in it).
+    pub wait_s: f64,
 }
 
 impl Halo {
@@ -436,7 +439,7 @@ impl Halo {
         let periodic = grid.boundary[2] == Boundary::Periodic && ranks > 1;
         let lower = if rank > 0 { Some(rank - 1) } else if periodic { Some(ranks - 1) } else { None };
         let upper = if rank + 1 < ranks { Some(rank + 1) } else if periodic { Some(0) } else { None };
-        Ok(Halo { slab: slabs[rank], lower, upper, slabs, length: grid.dx[2] * grid.n[2] as f64, sent: 0, received: 0 })
+        Ok(Halo { slab: slabs[rank], lower, upper, slabs, length: grid.dx[2] * grid.n[2] as f64, sent: 0, received: 0, wait_s: 0.0 })
     }
 
     /// Own particles (local indices) of a store on the slab grid `lg` with ranges `cs`.
@@ -467,8 +470,10 @@ impl Halo {
         let o = self.slab.own_local();
         let (pack_lower, pack_upper) = self.packs(lg, parts, cs);
         // shift up (send to the upper neighbour, receive from the lower), then down
+        let t0 = std::time::Instant::now();
         let from_lower = comm.exchange_bytes(self.upper, &pack_upper, self.lower);
         let from_upper = comm.exchange_bytes(self.lower, &pack_lower, self.upper);
+        self.wait_s += t0.elapsed().as_secs_f64();
         self.sent += (pack_lower.len() + pack_upper.len()) as u64;
         self.received += (from_lower.len() + from_upper.len()) as u64;
         let me = self.slab;
@@ -482,7 +487,6 @@ impl Halo {
         let (sl, su) = (shift(self.lower, true), shift(self.upper, false));
         let own = cs[o.start * layer] as usize..cs[o.end * layer] as usize;
         let own_cs: Vec<u32> = cs[o.start * layer..o.end * layer + 1].iter().map(|&c| c - own.start as u32).collect();
-        let mut next = parts.clone_shape();
         let mut ncs: Vec<u32> = Vec::with_capacity(cs.len());
         let mut at = 0u32;
         let mut add_counts = |counts: &[u32], ncs: &mut Vec<u32>| {
@@ -495,20 +499,37 @@ impl Halo {
         let hi_ghost = (lg.n[2] - o.end) * layer;
         let l = unpack(&from_lower, lo_ghost, parts, sl);
         add_counts(&l.0, &mut ncs);
-        append(&mut next, &l.1, 0..l.1.len());
         let own_counts: Vec<u32> = own_cs.windows(2).map(|w| w[1] - w[0]).collect();
         add_counts(&own_counts, &mut ncs);
-        append(&mut next, parts, own);
         let u = unpack(&from_upper, hi_ghost, parts, su);
         add_counts(&u.0, &mut ncs);
-        append(&mut next, &u.1, 0..u.1.len());
         ncs.push(at);
-        *parts = next;
+        replace_ghosts(parts, own, &l.1, &u.1);
         *cs = ncs;
     }
 }
 
+/// Replace the particles of `p` before `own` by `lower` and those after it by `upper`, in
+/// place (the own particles move only when the lower ghost count changes).
+fn replace_ghosts(p: &mut Particles, own: Range<usize>, lower: &Particles, upper: &Particles) {
+    fn put<T: Copy>(v: &mut Vec<T>, own: &Range<usize>, lo: &[T], hi: &[T]) {
+        v.truncate(own.end);
+        v.extend_from_slice(hi);
+        v.splice(0..own.start, lo.iter().copied());
+    }
+    put(&mut p.body, &own, &lower.body, &upper.body);
+    put(&mut p.material, &own, &lower.material, &upper.material);
+    if let (Some(d), Some(l), Some(u)) = (p.damage.as_mut(), lower.damage.as_ref(), upper.damage.as_ref()) {
+        put(&mut d.fractured, &own, &l.fractured, &u.fractured);
+    }
+    let (lf, uf) = (f64_fields(lower), f64_fields(upper));
+    for ((v, l), u) in f64_fields_mut(p).into_iter().zip(lf).zip(uf) {
+        put(v, &own, l, u);
+    }
+}
+
 /// Append particles `r` of `src` to `dst` (every field).
+#[cfg(test)]
 fn append(dst: &mut Particles, src: &Particles, r: Range<usize>) {
     dst.body.extend_from_slice(&src.body[r.clone()]);
     dst.material.extend_from_slice(&src.material[r.clone()]);
