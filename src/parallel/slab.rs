@@ -1,38 +1,40 @@
 //! Slab decomposition of the hydro stage (issue 9, METHOD.md §5): the grid is cut along
 //! one axis into one block of cells per rank; a rank owns the particles sorted into its
 //! block's cells and runs the unchanged hydro kernels (`hydro::HydroStage`) on its block
-//! plus `GHOST` layers of the neighbours' cells on each side (overlapping blocks, the
-//! paper's "overlap layers of 4 cells"). The ghost layers carry copies of the neighbours'
-//! particles, so the node sums, the node classification, the free-surface floors and the
-//! split/merge near a block face see every particle they see on one rank, and a rank's
-//! own cells come out as on one rank; what the truncated ghost region gets wrong near its
-//! outer face never reaches the own cells within one step (the stencil chain of a step,
-//! particles → nodes → viscosity → nodes → particles, spans three cells, the remap one
-//! more: tests `halo_slabs_match_one_rank`). After each step the ghost copies are thrown
-//! away and refreshed from their owners; particles that moved into a neighbour's cells
-//! are in its ghost layers and become its own (migration).
+//! plus ghost layers of the neighbours' cells on each side (overlapping blocks, the
+//! paper's "overlap layers"). The ghost layers carry copies of the neighbours' particles,
+//! so the node sums, the free-surface floors and the split/merge near a block face see
+//! every particle they see on one rank, and the own cells come out as on one rank: what
+//! the truncated ghost region gets wrong at its outer face (the nodes there miss the
+//! particles beyond) travels inward three cells per advance (node sums → viscosity → node
+//! forces → particles, the floored free-surface nodes one more) and two more through the
+//! remap and a sliver absorption, and never reaches the own cells within one step.
 //!
 //! Bit-identical to one rank: the node scatter adds the particles of a z-layer in cell
-//! order and the layers of even index before the odd ones; a block keeps the cell order
-//! of the whole grid, and on z slabs its first layer has even index (one more ghost
-//! layer below when needed), so every node gets its contributions in the same order.
-//! The scatter remap sums a cell's pieces in source-layer order and by rows in bands
-//! that depend on the row count ny: x and z slabs keep that order, y slabs do not.
+//! order and the layers of even index before the odd ones; a slab keeps the cell order of
+//! the whole grid, and a z slab starts at an even layer (one more ghost layer below when
+//! needed), so every node gets its contributions in the same order; the stencil weights
+//! (x − origin)/Δx round the same only with the same origin (see the drivers). The
+//! scatter remap sums a cell's pieces in source-layer order and by rows in bands that
+//! depend on the row count ny: z slabs keep that order.
 //!
 //! Two drivers:
-//! - [`DecomposedHydro`] (`fpic run` under mpirun): the state stays replicated (every
-//!   rank holds all particles, so outputs, histories, criteria and the other stages are
-//!   unchanged); split/merge, EOS and dt run replicated; the preliminary and main step
-//!   (`HydroStage::advance`, the scatter, node and particle passes) run on the rank's slab
-//!   and the advanced fields of the own particles are all-gathered. Bit-identical to one
-//!   rank (the slab grid keeps the whole grid's origin, see `Slab::grid_from_origin`).
-//!   Its node arrays span the cells below the slab too (empty): memory and the per-node
-//!   passes stay those of the whole grid on the last rank.
-//!   [`Halo`] shifts the origin to the slab: bit-identical only when the origin of every
-//!   slab is exact in binary (as in its test), within round-off otherwise.
-//! - [`Halo`] (`fpic bench hydro` under mpirun): the state is distributed; each rank holds
-//!   only its block and ghosts, runs the whole step on them and exchanges the ghost layers
-//!   with its two neighbours (z slabs).
+//! - [`DecomposedHydro`] (`fpic run` under mpirun, slabs along the longest non-periodic
+//!   axis, `GHOST` = 4 layers): the state stays replicated (every rank holds all
+//!   particles, so outputs, histories, criteria and the other stages are unchanged);
+//!   split/merge, EOS and dt run replicated; the preliminary and main step
+//!   (`HydroStage::advance`) run on the rank's slab and the advanced fields of the own
+//!   particles are all-gathered. The slab grid keeps the whole grid's origin
+//!   (`Slab::grid_from_origin`): bit-identical to one rank. Its node arrays span the
+//!   cells below the slab too (empty), so memory and the per-node passes are those of the
+//!   whole grid on the last rank.
+//! - [`Halo`] (`fpic bench hydro` under mpirun, z slabs, `HALO_GHOST` = 5 layers): the
+//!   state is distributed; each rank holds only its slab and ghosts, runs the whole step
+//!   on them and refreshes the ghost layers from its two neighbours afterwards; particles
+//!   that moved into a neighbour's cells are in its ghost layers and become its own
+//!   (migration after the main step, before the next split/merge). Its slab grid starts
+//!   at the slab: bit-identical to one rank when the slab origins are exact in binary (as
+//!   in `halo_slabs_match_one_rank`), within round-off otherwise.
 
 use super::{block_range, Comm, GHOST};
 use crate::grid::{Boundary, Grid};
@@ -44,10 +46,9 @@ use std::ops::Range;
 
 /// Ghost layers of the distributed state ([`Halo`]), where each step runs whole on a slab:
 /// the remap gets the cell next to the slab's outer face wrong (its sources beyond are
-/// missing), a sliver absorbed there one more, and the preliminary and main step carry an
-/// error three cells further (node sums → viscosity → node forces → particles, and the
-/// floored free-surface nodes one more): 5 layers keep the own cells exact (4 do not:
-/// `halo_slabs_match_one_rank` fails at the second step).
+/// missing), a sliver absorbed there one more, and the preliminary and main step carry
+/// that error three cells further: 5 layers keep the own cells exact (with 4
+/// `halo_slabs_match_one_rank` fails at the second step, 1e-7 relative).
 pub const HALO_GHOST: usize = 5;
 
 /// One rank's slab: own cells `lo..hi` along `axis`, local grid cells `glo..ghi` (own
