@@ -218,7 +218,8 @@ pub struct Numerics {
     /// Quadratic artificial viscosity coefficient Q_q (default 1.5).
     pub q_quadratic: f64,
     /// Christensen's monotonic limiter on the artificial viscosity: q acts in shocks, not
-    /// in smooth compression such as convergent flow (default true; `hydro::christensen_psi`).
+    /// in smooth compression such as convergent flow (`hydro::christensen_psi`). Default false,
+    /// as in the validation cases (`HydroParams`): what runs by default is what is validated.
     pub q_limiter: bool,
     /// Retries of a rejected step, each halving dt (default 8).
     pub max_retries: usize,

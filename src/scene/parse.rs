@@ -1031,7 +1031,7 @@ fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
         resolution: ctx.opt(&t, "resolution", |v, p| ctx.positive(v, LENGTH, p)),
         q_linear: ctx.opt(&t, "q_linear", |v, p| ctx.non_negative(v, DIMENSIONLESS, p)).unwrap_or(0.2),
         q_quadratic: ctx.opt(&t, "q_quadratic", |v, p| ctx.non_negative(v, DIMENSIONLESS, p)).unwrap_or(1.5),
-        q_limiter: ctx.opt(&t, "q_limiter", |v, p| ctx.boolean(v, p)).unwrap_or(true),
+        q_limiter: ctx.opt(&t, "q_limiter", |v, p| ctx.boolean(v, p)).unwrap_or(false),
         max_retries: ctx.opt(&t, "max_retries", |v, p| ctx.count(v, p)).unwrap_or(8),
         ringdown_fraction: ctx.opt(&t, "ringdown_fraction", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(0.01),
         steady_tolerance: ctx.opt(&t, "steady_tolerance", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(1e-3),
