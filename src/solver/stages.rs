@@ -43,7 +43,7 @@ impl DeviatorUpdate for StrengthHook {
 /// Under mpirun the hydro's preliminary and main step run on slabs when the grid allows
 /// (`parallel::slab::plan_axis`), replicated otherwise.
 pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>, String> {
-    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
+    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, q_limiter: s.numerics.q_limiter, ..HydroParams::default() };
     let make = |g: &crate::grid::Grid| -> Result<HydroStage, String> {
         let mut h = HydroStage::new(g, &s.target.materials, params.clone())?;
         if plan.strength {
