@@ -378,10 +378,24 @@ pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -
     }
 }
 
-/// Pass 2: artificial viscosity from u^n (into `q`) and node forces
+/// Linear viscosity in expansion (Pa, ≤ 0) for divergence `div` > 0: q = −Q_e ρ c Δx ∇·u
+/// (0 in compression). It damps the dispersive ringing behind release fronts, which in a
+/// solid is tension: without it two meeting releases overshoot to ≈ 1.3× their amplitude
+/// (validation/solid-heated-slab, spall pair). Dissipative: −q ∇·u ≥ 0 goes to heat.
+#[inline]
+pub fn expansion_viscosity(q_exp: f64, rho: f64, c: f64, div: f64, dx: f64) -> f64 {
+    if div > 0.0 {
+        -q_exp * rho * c * div * dx
+    } else {
+        0.0
+    }
+}
+
+/// Pass 2: artificial viscosity from u^n (into `q`: `viscosity` in compression,
+/// `expansion_viscosity` with `q_exp` in expansion) and node forces
 /// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np].
 #[allow(clippy::too_many_arguments)]
-pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64) {
+pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, q_exp: f64) {
     let off = corner_offsets(g);
     let dxq = g.cell_volume().cbrt();
     let np = NodePtr(n.v.as_mut_ptr());
@@ -404,7 +418,7 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
                 }
                 div = l[0] + l[1] + l[2];
             }
-            let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div, dxq);
+            let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div, dxq) + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], div, dxq);
             // SAFETY: each particle index is visited once.
             unsafe { qp.set(i, qi) };
             let v = parts.volume(i);

@@ -19,6 +19,10 @@ pub struct HydroParams {
     /// the paper's pure momentum-equation (FLIP) update. Default 0 (Sod: 0.05 raises L1 by
     /// ~10%); kinetic energy a blend removes stays in the total energy as heat.
     pub pic_fraction: f64,
+    /// Linear viscosity coefficient in expansion Q_e (`expansion_viscosity`); 0 keeps
+    /// the viscosity compression-only. Default 0 (the solver sets 0.25 when strength or
+    /// damage runs: solids carry tension, and release fronts ring without it).
+    pub q_exp: f64,
     /// Density and sound-speed floors (counted when used).
     pub floors: Floors,
     /// Free-surface node treatment: node volumes below this fraction of V_cell/8 are
@@ -32,7 +36,7 @@ pub struct HydroParams {
 
 impl Default for HydroParams {
     fn default() -> Self {
-        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25, sliver_fraction: 1e-3 }
+        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, q_exp: 0.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25, sliver_fraction: 1e-3 }
     }
 }
 
@@ -108,7 +112,7 @@ impl HydroStage {
         if !(params.cfl > 0.0 && params.cfl <= 1.0) {
             return Err(format!("numerics.cfl must be in (0, 1], got {}", params.cfl));
         }
-        if !(params.q_lin >= 0.0) || !(params.q_quad >= 0.0) || !(0.0..=1.0).contains(&params.pic_fraction) {
+        if !(params.q_lin >= 0.0) || !(params.q_quad >= 0.0) || !(params.q_exp >= 0.0) || !(0.0..=1.0).contains(&params.pic_fraction) {
             return Err("artificial viscosity coefficients must be ≥ 0 and pic_fraction in [0, 1]".into());
         }
         if !(0.0..=1.0).contains(&params.node_volume_floor) {
@@ -188,7 +192,7 @@ impl HydroStage {
         });
         wall_clip_momentum(grid, &mut n.v);
         node_velocities(grid, n, self.params.node_volume_floor);
-        scatter_force(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad);
+        scatter_force(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad, self.params.q_exp);
         fold_periodic(grid, &mut n.v, |a, b| {
             for k in 0..3 {
                 both(&mut a.f[k], &mut b.f[k]);

@@ -217,6 +217,10 @@ pub struct Numerics {
     pub q_linear: f64,
     /// Quadratic artificial viscosity coefficient Q_q (default 1.5).
     pub q_quadratic: f64,
+    /// Linear viscosity coefficient in expansion Q_e (`hydro::expansion_viscosity`);
+    /// None: 0.25 when strength or damage runs (it damps the tension ringing behind
+    /// release fronts that would fracture early), 0 otherwise.
+    pub q_expansion: Option<f64>,
     /// Retries of a rejected step, each halving dt (default 8).
     pub max_retries: usize,
     /// Ring-down criterion: the dynamic phase ends when the kinetic energy falls below

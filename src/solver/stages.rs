@@ -39,9 +39,17 @@ impl DeviatorUpdate for StrengthHook {
     }
 }
 
+/// Expansion viscosity Q_e (`hydro::expansion_viscosity`) of a run with strength or
+/// damage when `numerics.q_expansion` is not given. Measured on the heated-slab spall pair
+/// (validation/solid-heated-slab): with 0 the meeting releases overshoot to 1.33 p0 and
+/// fracture comes 23 % early; 0.125 leaves 7 %; 0.25 brings the peak to 1.01–1.05 p0 and
+/// the fracture time within 2 %; 0.5 over-smears the tension rise (+5 %).
+pub const Q_EXPANSION_SOLID: f64 = 0.25;
+
 /// The hydro stage of a scene.
 pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>, String> {
-    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, ..HydroParams::default() };
+    let q_exp = s.numerics.q_expansion.unwrap_or(if plan.strength || plan.damage { Q_EXPANSION_SOLID } else { 0.0 });
+    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, q_exp, ..HydroParams::default() };
     let mut h = HydroStage::new(&s.target.domain.grid(), &s.target.materials, params)?;
     if plan.strength {
         h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));

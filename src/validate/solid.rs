@@ -169,6 +169,55 @@ pub fn elastic_plastic_piston(m: &PistonMaterial, u_piston: f64, strain: StrainM
     })
 }
 
+/// Free-surface velocity (m/s) after a plastic shock state reaches a free face: the
+/// simple-wave release u_fs = u + ∫ C dρ/ρ (C² = dP_x/dρ along the path, Lagrangian
+/// sound speed of the uniaxial-strain release) from the shocked state (ρ `rho`, normal
+/// stress `px` = p − s_xx, particle velocity `u`, plastic strain `eps_p`) to P_x = 0.
+/// Path: de = P_x dρ/ρ², ds_xx = −(4/3) G dρ/ρ (tension-positive deviator), |s_xx| ≤ 2Y/3
+/// with reverse plastic flow (dεp = (2/3)|dρ|/ρ); p = Mie–Grüneisen on the Hugoniot of `m`
+/// ([`mie_gruneisen_pressure`]); `moduli(ρ, p, e, εp)` gives (G, Y) (Pa). The release
+/// first unloads elastically by Δs_xx = 4Y/3 at the longitudinal impedance, then
+/// plastically at the bulk one, so an elastic–plastic solid does not double the particle
+/// velocity (Asay & Chhabildas, "Shock Waves and High-Strain-Rate Phenomena in Metals",
+/// 1981: the release wave of 6061-T6 is elastic–plastic with a quasi-elastic front);
+/// for G = 0 this is the fluid isentrope.
+pub fn free_surface_release(m: &PistonMaterial, rho: f64, px: f64, u: f64, eps_p: f64, moduli: impl Fn(f64, f64, f64, f64) -> (f64, f64)) -> f64 {
+    let pm = |r: f64, e: f64| mie_gruneisen_pressure(r, e, m.rho0, m.c0, m.s, m.gamma0);
+    // the shocked state on the compressive yield surface: s_xx = −2Y/3, p = P_x + s_xx
+    let (mut r, mut ep) = (rho, eps_p);
+    let y0 = moduli(r, px, 0.0, ep).1;
+    let mut s = -2.0 / 3.0 * y0;
+    let p_start = px + s;
+    // e from the EOS at (ρ, p): p is linear in e
+    let (a0, a1) = (pm(r, 0.0), pm(r, 1.0));
+    let mut e = (p_start - a0) / (a1 - a0);
+    let mut big = px;
+    let mut uf = u;
+    let n = 200_000;
+    let dr = (r - m.rho0 * 0.9) / n as f64;
+    for _ in 0..n {
+        let rn = r - dr;
+        let e_n = e - big * dr / (r * r);
+        let p_n = pm(rn, e_n);
+        let (g, y) = moduli(rn, p_n, e_n, ep);
+        let mut s_n = s + 4.0 / 3.0 * g * dr / r;
+        if s_n.abs() > 2.0 / 3.0 * y {
+            s_n = s_n.signum() * 2.0 / 3.0 * y;
+            ep += 2.0 / 3.0 * dr / r;
+        }
+        let big_n = p_n - s_n;
+        let c2 = (big - big_n) / dr;
+        let du = c2.max(0.0).sqrt() * dr / r;
+        if big_n <= 0.0 {
+            // interpolate to P_x = 0 within the step
+            return uf + du * big / (big - big_n);
+        }
+        uf += du;
+        (r, e, s, big) = (rn, e_n, s_n, big_n);
+    }
+    uf
+}
+
 /// Longitudinal (P-wave) speed sqrt((K + 4G/3)/ρ), m/s.
 pub fn longitudinal_wave_speed(k: f64, g: f64, rho: f64) -> f64 {
     ((k + 4.0 / 3.0 * g) / rho).sqrt()
@@ -258,6 +307,15 @@ pub fn heated_slab(rho: f64, e: f64, gamma0: f64, k: f64, g: f64, l: f64) -> Hea
     }
 }
 
+/// Free-surface pull-back Δu_fs (m/s) of a spall at the tension `sigma_sp` (Pa) in an
+/// elastic–plastic solid: the Romanchenko–Stepanov relation σ_sp = ρ0 c_b Δu_fs/(1 + c_b/c_l)
+/// (J. Appl. Mech. Tech. Phys. 21 (1980) 555; Kanel, Int. J. Fract. 163 (2010) 173, eq. 1):
+/// the release reaching the face is elastic (c_l) ahead of the spall signal's plastic part
+/// (bulk c_b). Δu = σ_sp (1/c_b + 1/c_l)/ρ0, 9 % below the acoustic 2σ_sp/(ρ0 c_b) for Al.
+pub fn pullback_for_spall_strength(rho0: f64, c_b: f64, c_l: f64, sigma_sp: f64) -> f64 {
+    sigma_sp * (1.0 / c_b + 1.0 / c_l) / rho0
+}
+
 /// Spall strength from the free-surface pull-back Δu_fs in the acoustic approximation,
 /// σ_sp = ½ ρ0 c Δu_fs (Kanel et al. 1996; c the bulk sound speed, Pa).
 pub fn spall_strength_from_pullback(rho0: f64, c: f64, du_fs: f64) -> f64 {
@@ -285,8 +343,9 @@ use crate::solver::stages::{DamageStage, StrengthHook};
 use std::time::Instant;
 
 fn check_level(level: usize) -> Result<(), String> {
-    if level > 2 {
-        Err(format!("validation level {level}: only 0, 1, 2 exist"))
+    // 3: a finer level to check the asymptotic range (`--levels 1 --levels 2 --levels 3`)
+    if level > 3 {
+        Err(format!("validation level {level}: only 0, 1, 2, 3 exist"))
     } else {
         Ok(())
     }
@@ -314,7 +373,9 @@ struct SolidRun {
 
 impl SolidRun {
     fn new(grid: Grid, mats: Vec<Material>, strength: bool, damage: bool, cfl: f64, init: impl Fn([f64; 3]) -> Option<CellInit>) -> Result<SolidRun, String> {
-        let mut hydro = HydroStage::new(&grid, &mats, HydroParams { cfl, ..HydroParams::default() })?;
+        // the solver's expansion viscosity of solids (`numerics.q_expansion` default)
+        let q_exp = if strength || damage { crate::solver::stages::Q_EXPANSION_SOLID } else { 0.0 };
+        let mut hydro = HydroStage::new(&grid, &mats, HydroParams { cfl, q_exp, ..HydroParams::default() })?;
         if strength {
             hydro = hydro.with_deviator(Box::new(StrengthHook::new(&mats)?));
         }
@@ -579,7 +640,8 @@ fn centre_columns(g: &Grid) -> [usize; 2] {
 /// solid-heated-slab (validation/solid-heated-slab): a 4 mm aluminium slab (Steinberg–
 /// Guinan) heated at constant volume to 400 K, free faces; 100·2^level cells over 5 mm.
 /// (1) the time at which the centre normal stress σ_x first turns tensile against
-/// L/(2 c_L), c_L = sqrt(c² + 4G/(3ρ)) of the initial state (EOS c, strength-model G);
+/// L/(2 c_L), c_L = sqrt(c² + 4G/(3ρ)) (EOS c, strength-model G) of the state at the
+/// releases' half amplitude, where they meet at that moment;
 /// (2) the initial pressure against Γ0 ρ0 ∫Cp dT from the material's Cp table.
 pub fn heated_slab_case(level: usize) -> Result<Vec<Metric>, String> {
     check_level(level)?;
@@ -596,9 +658,20 @@ pub fn heated_slab_case(level: usize) -> Result<Vec<Metric>, String> {
     let crate::material::EosSpec::MieGruneisen { gamma0, .. } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
     let p0_ref = gamma0 * m.density * heat_content(&m, 300.0, 400.0);
     let st0 = eos.eval(m.density, e0);
-    let gm = crate::material::strength::StrengthModel::from_material(&m).ok_or("no strength model")?.shear_modulus(m.density, st0.p, st0.t);
+    let sg = crate::material::strength::StrengthModel::from_material(&m).ok_or("no strength model")?;
+    let gm = sg.shear_modulus(m.density, st0.p, st0.t);
     let c_l = (st0.c * st0.c + 4.0 * gm / (3.0 * m.density)).sqrt();
-    let t_ref = l / (2.0 * c_l);
+    // σ_x = 0 at the centre is the meeting of the half-amplitude levels of the two
+    // releases (σ_x = −p0/2 each); in a simple wave a level travels at the characteristic
+    // speed of its own state, which the release has stretched by Δε = p0/(2ρ0 c_L²): the
+    // EOS sound speed and the Steinberg–Guinan G (∝ 1 + A p) are lower there than at the
+    // head, L/(2 c_L), by ≈ 0.4 % in all — the limit of the metric as Δx → 0
+    let deps = 0.5 * st0.p / (m.density * c_l * c_l);
+    let rho_h = m.density * (-deps).exp();
+    let st_h = eos.eval(rho_h, e0 - 0.75 * st0.p * deps / m.density);
+    let c_h = (st_h.c * st_h.c + 4.0 * sg.shear_modulus(rho_h, st_h.p, st_h.t) / (3.0 * rho_h)).sqrt();
+    // Lagrangian speed ρ c/ρ0 through the L/2 of matter between face and centre
+    let t_ref = l / (2.0 * c_h * rho_h / m.density);
     let cc = centre_columns(&g);
     let centre = |r: &SolidRun| -> [f64; 3] {
         let cols = r.columns();
@@ -792,6 +865,13 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
     let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
     let alpha = gamma0 * rho0 * cp / (3.0 * kb);
     let unit = alpha * e_mod * t0 / (1.0 - nu);
+    // the reference is that of the body simulated: the disc of the particles' area (the
+    // cell-centre fill r < b is a staircase whose area differs from πb² at first order in
+    // Δx, erratically with n, and the centre stress depends on b through F(b)/b²)
+    let b = {
+        let p = run.p();
+        ((0..p.len()).map(|i| p.volume(i)).sum::<f64>() / (dx * std::f64::consts::PI)).sqrt()
+    };
     let tau_d = 1e-6;
     run.run_to(25e-6, 1_000_000, |r| {
         let p = &mut r.st.particles;
@@ -877,16 +957,18 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
 
 /// solid-flyer-plate (validation/solid-flyer-plate): a 2 mm aluminium 6061-T6 flyer at
 /// 400 m/s onto a 4 mm target of the same (Steinberg–Guinan strength, Kanel damage),
-/// outflow faces, 180·2^level cells over 9 mm. The free-surface velocity u_fs (mean u_x
-/// of the target's particles within Δx of its rear face) gives: the HEL step (mean over
-/// the middle 40 % of the interval between the elastic and plastic arrivals of the
-/// reference), the peak (median over [t_p + 0.15, t_p + 0.55] μs), and the spall
-/// pull-back Δu_fs = peak − the minimum after it. References: [`elastic_plastic_piston`]
-/// for the symmetric impact (particle velocity 200 m/s; u_fs,HEL = 2 u_HEL, acoustic
-/// doubling), 2 × 200 m/s for the peak, and Δu_fs = 2 σ_p/(ρ0 c0)
-/// ([`spall_strength_from_pullback`], σ_p the Kanel spall strength at its calibration rate —
-/// an estimate, 15 %). Also the spall plane: the Lagrangian (mass) coordinate of the first
-/// fractured particles in the target against its middle, 2 mm (within ±0.5 mm).
+/// outflow faces, 180·2^level cells over 9 mm, the scene's viscosity (Q_l 0.2, Q_q 1.5).
+/// The free-surface velocity u_fs (mean u_x of the target's particles within Δx of its
+/// rear face) gives: the HEL step (mean over the middle 40 % of the interval between the
+/// elastic and plastic arrivals of the reference), the peak (median over
+/// [t_p + 0.15, t_p + 0.35] μs, before the flyer's release arrives), and the spall
+/// pull-back Δu_fs = peak − the first minimum after it (ended by the spall signal).
+/// References: [`elastic_plastic_piston`] for the symmetric impact (particle velocity
+/// 200 m/s; u_fs,HEL = 2 u_HEL, acoustic doubling), [`free_surface_release`] of the
+/// shocked state with the material's Steinberg–Guinan G and Y for the peak, and
+/// [`pullback_for_spall_strength`] of σ_p (the Kanel spall strength at its calibration
+/// rate — an estimate, 15 %). Also the spall plane: the Lagrangian (mass) coordinate of
+/// the first fractured particles in the target against its middle, 2 mm (±0.5 mm).
 pub fn flyer_plate(level: usize) -> Result<Vec<Metric>, String> {
     check_level(level)?;
     let t_start = Instant::now();
@@ -905,12 +987,25 @@ pub fn flyer_plate(level: usize) -> Result<Vec<Metric>, String> {
             None
         }
     })?;
+    // the scene's viscosity (the `[numerics]` defaults): the weak plastic shock (200 m/s
+    // on c0 5.35 km/s) is spread over ~Q_l c0/(s Δu) cells by the linear term, and with
+    // Q_l = 0.5 it fills the 0.1 μs between the elastic and plastic arrivals
+    run.hydro.params.q_lin = 0.2;
+    run.hydro.params.q_quad = 1.5;
     let crate::material::EosSpec::MieGruneisen { gamma0, c0, s: slope } = m.eos else { return Err("aluminium: expected a Mie-Grüneisen EOS".into()) };
     let crate::material::StrengthSpec::SteinbergGuinan { g0, y0, .. } = m.strength.clone().ok_or("no strength")? else { return Err("aluminium: expected Steinberg-Guinan".into()) };
     let pm = PistonMaterial { g: g0, y: y0, rho0: m.density, gamma0, c0, s: slope };
     let reference = elastic_plastic_piston(&pm, 200.0, StrainMeasure::Logarithmic)?;
+    let sg = crate::material::strength::StrengthModel::from_material(&m).ok_or("aluminium has no strength model")?;
+    let temp = |rho: f64, e: f64| eos.eval(rho, e + e0).t;
+    let eps_shock = 2.0 / 3.0 * (reference.plastic_density / reference.elastic_density).ln();
+    let peak_ref = free_surface_release(&pm, reference.plastic_density, reference.plastic_stress, 200.0, eps_shock, |rho, p, e, ep| {
+        let t = temp(rho, e);
+        (sg.shear_modulus(rho, p, t), sg.yield_strength(ep, rho, p, t, 1e5))
+    });
     let kan = crate::material::damage::Kanel::from_material(&m).ok_or("aluminium has no damage model")?;
-    let pullback_ref = 2.0 * kan.spec.sigma_p / (m.density * c0);
+    let c_l = longitudinal_wave_speed(m.density * c0 * c0, g0, m.density);
+    let pullback_ref = pullback_for_spall_strength(m.density, c0, c_l, kan.spec.sigma_p);
     let (t_e, t_p) = (4e-3 / reference.elastic_speed, 4e-3 / reference.plastic_speed);
     let mut ufs: Vec<(f64, f64)> = Vec::new();
     let mut spall_x: Option<f64> = None;
@@ -945,11 +1040,19 @@ pub fn flyer_plate(level: usize) -> Result<Vec<Metric>, String> {
     let w = t_p - t_e;
     let hel_v = window(t_e + 0.3 * w, t_p - 0.3 * w);
     let hel = hel_v.iter().sum::<f64>() / hel_v.len().max(1) as f64;
-    let mut pk = window(t_p + 0.15e-6, t_p + 0.55e-6);
+    let mut pk = window(t_p + 0.15e-6, t_p + 0.35e-6);
     pk.sort_by(f64::total_cmp);
     let peak = pk.get(pk.len() / 2).copied().unwrap_or(f64::NAN);
-    let after: Vec<f64> = window(t_p + 0.55e-6, 2.5e-6);
-    let u_min = after.iter().cloned().fold(f64::INFINITY, f64::min);
+    // the first minimum after the peak: the arrival of the spall signal ends the
+    // pull-back (a rise of more than 2 % of the peak above the running minimum)
+    let mut u_min = f64::INFINITY;
+    for &u in &window(t_p + 0.35e-6, 2.5e-6) {
+        if u < u_min {
+            u_min = u;
+        } else if u > u_min + 0.02 * peak {
+            break;
+        }
+    }
     let pullback = peak - u_min;
     let rt = t_start.elapsed().as_secs_f64();
     let res = format!("{n}x2x2 ({} steps)", run.steps);
@@ -958,8 +1061,8 @@ pub fn flyer_plate(level: usize) -> Result<Vec<Metric>, String> {
     let hel_ref = 2.0 * reference.elastic_velocity;
     let sx = spall_x.unwrap_or(f64::NAN);
     Ok(vec![
-        metric(case, &res, c, rt, "peak_free_surface_velocity", peak, 400.0, rel(peak, 400.0), 0.02),
         metric(case, &res, c, rt, "hel_free_surface_velocity", hel, hel_ref, rel(hel, hel_ref), 0.05),
+        metric(case, &res, c, rt, "peak_free_surface_velocity", peak, peak_ref, rel(peak, peak_ref), 0.02),
         metric(case, &res, c, rt, "spall_pullback", pullback, pullback_ref, rel(pullback, pullback_ref), 0.15),
         metric(case, &res, c, rt, "spall_plane_lagrangian", sx, 2e-3, if sx.is_finite() { (sx - 2e-3).abs() / 2e-3 } else { f64::INFINITY }, 0.25),
     ])
@@ -1057,6 +1160,33 @@ mod tests {
         // G = 160 GPa: c_L = sqrt((313.45 + 213.33)/19300) km/s = 5.2245 km/s
         let c = longitudinal_wave_speed(19300.0 * 4030.0f64.powi(2), 160e9, 19300.0);
         assert!((c - 5224.5).abs() < 0.5, "{c}");
+    }
+
+    #[test]
+    fn free_surface_release_doubles_in_a_fluid_and_falls_short_with_strength() {
+        let m = method_piston_material();
+        let sol = elastic_plastic_piston(&m, 200.0, StrainMeasure::Logarithmic).unwrap();
+        // a fluid (G = 0) shocked to u = 200 m/s on its Hugoniot (U = c0 + s u): the
+        // release isentrope doubles u within the third-order Hugoniot–isentrope difference
+        let us = m.c0 + m.s * 200.0;
+        let fluid = free_surface_release(&m, m.rho0 * us / (us - 200.0), m.rho0 * us * 200.0, 200.0, 0.0, |_, _, _, _| (0.0, 0.0));
+        assert!((fluid / 400.0 - 1.0).abs() < 1e-3, "{fluid}");
+        // constant G, Y: the elastic unloading (Δσ = 2 σ_HEL at the longitudinal impedance)
+        // costs σ_HEL (1/(ρ c_b) − 1/(ρ c_L)) against the loading (acoustic estimate)
+        let epp = free_surface_release(&m, sol.plastic_density, sol.plastic_stress, 200.0, 0.0, |_, _, _, _| (m.g, m.y));
+        let c_l = longitudinal_wave_speed(m.rho0 * m.c0 * m.c0, m.g, m.rho0);
+        let deficit = sol.elastic_stress * (1.0 / (m.rho0 * m.c0) - 1.0 / (m.rho0 * c_l));
+        assert!(((400.0 - epp) / deficit - 1.0).abs() < 0.1, "deficit {} vs {deficit}", 400.0 - epp);
+    }
+
+    #[test]
+    fn pullback_relation() {
+        // Romanchenko–Stepanov: Δu = σ (1/c_b + 1/c_l)/ρ0; c_l = c_b is the acoustic 2σ/(ρ0 c)
+        let a = pullback_for_spall_strength(2700.0, 5350.0, 5350.0, 1.2e9);
+        assert!((a - 2.0 * 1.2e9 / (2700.0 * 5350.0)).abs() < 1e-9);
+        assert!((spall_strength_from_pullback(2700.0, 5350.0, a) - 1.2e9).abs() < 1.0);
+        let b = pullback_for_spall_strength(2700.0, 5350.0, 6540.0, 1.2e9);
+        assert!((b - 151.05).abs() < 0.05, "{b}");
     }
 
     #[test]
