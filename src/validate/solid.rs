@@ -858,13 +858,6 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
         let r2 = x[0] * x[0] + x[1] * x[1];
         (r2 < b * b).then(|| CellInit { body: 0, material: 0, rho: rho0, e_internal: e_of(300.0 + t0 * (-r2 / (2.0 * sig * sig)).exp()), u: [0.0; 3] })
     })?;
-    let crate::material::EosSpec::MieGruneisen { gamma0, c0, .. } = m.eos else { return Err("graphite: expected a Mie-Grüneisen EOS".into()) };
-    let kb = rho0 * c0 * c0;
-    let gm = crate::material::strength::StrengthModel::from_material(&m).ok_or("graphite has no strength model")?.shear_modulus(rho0, 0.0, 300.0);
-    let e_mod = 9.0 * kb * gm / (3.0 * kb + gm);
-    let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
-    let alpha = gamma0 * rho0 * cp / (3.0 * kb);
-    let unit = alpha * e_mod * t0 / (1.0 - nu);
     // the reference is that of the body simulated: the disc of the particles' area (the
     // cell-centre fill r < b is a staircase whose area differs from πb² at first order in
     // Δx, erratically with n, and the centre stress depends on b through F(b)/b²)
@@ -872,6 +865,13 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
         let p = run.p();
         ((0..p.len()).map(|i| p.volume(i)).sum::<f64>() / (dx * std::f64::consts::PI)).sqrt()
     };
+    let crate::material::EosSpec::MieGruneisen { gamma0, c0, .. } = m.eos else { return Err("graphite: expected a Mie-Grüneisen EOS".into()) };
+    let kb = rho0 * c0 * c0;
+    let gm = crate::material::strength::StrengthModel::from_material(&m).ok_or("graphite has no strength model")?.shear_modulus(rho0, 0.0, 300.0);
+    let e_mod = 9.0 * kb * gm / (3.0 * kb + gm);
+    let nu = (3.0 * kb - 2.0 * gm) / (2.0 * (3.0 * kb + gm));
+    let alpha = gamma0 * rho0 * cp / (3.0 * kb);
+    let unit = alpha * e_mod * t0 / (1.0 - nu);
     let tau_d = 1e-6;
     run.run_to(25e-6, 1_000_000, |r| {
         let p = &mut r.st.particles;
@@ -948,8 +948,11 @@ pub fn heated_cylinder(level: usize) -> Result<Vec<Metric>, String> {
     let c = n * n;
     let case = "solid-heated-cylinder";
     Ok(vec![
-        metric(case, &res, c, rt, "centre_stress", centre, centre_ref, rel(centre, centre_ref), 0.05),
+        // the first metric carries the minimum order (harness): the peak hoop stress; the
+        // centre stress reaches the ~1e-4 floor of the linear reference at 176²–352²
+        // (validation/solid-heated-cylinder/README.md)
         metric(case, &res, c, rt, "peak_hoop_stress", s_pk, s_ref, rel(s_pk, s_ref), 0.05),
+        metric(case, &res, c, rt, "centre_stress", centre, centre_ref, rel(centre, centre_ref), 0.05),
         metric(case, &res, c, rt, "peak_hoop_radius", r_pk, r_ref, rel(r_pk, r_ref), 0.05),
     ])
 }
