@@ -394,6 +394,19 @@ pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -
     }
 }
 
+/// Linear viscosity in expansion (Pa, ≤ 0) for divergence `div` > 0: q = −Q_e ρ c Δx ∇·u
+/// (0 in compression). It damps the dispersive ringing behind release fronts, which in a
+/// solid is tension: without it two meeting releases overshoot to ≈ 1.3× their amplitude
+/// (validation/solid-heated-slab, spall pair). Dissipative: −q ∇·u ≥ 0 goes to heat.
+#[inline]
+pub fn expansion_viscosity(q_exp: f64, rho: f64, c: f64, div: f64, dx: f64) -> f64 {
+    if div > 0.0 {
+        -q_exp * rho * c * div * dx
+    } else {
+        0.0
+    }
+}
+
 /// Christensen's monotonic limiter (R. B. Christensen, "Godunov methods on a staggered
 /// mesh — an improved artificial viscosity", LLNL UCRL-JC-105269, 1990; the form used by
 /// LULESH, LLNL-TR-490254): ψ = max(0, min(½(r₋ + r₊), 2r₋, 2r₊, 1)) with r± the ratio of
@@ -470,11 +483,12 @@ fn limited_divergence(g: &Grid, np: NodePtr, off: &[usize; 8], inv: &[f64; 3], c
     d[0] + d[1] + d[2]
 }
 
-/// Pass 2: artificial viscosity from u^n (into `q`) and node forces
-/// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np]. With `limiter` the divergence in q is
-/// `limited_divergence` (q acts in shocks, not in smooth convergence).
+/// Pass 2: artificial viscosity from u^n (into `q`: `viscosity` in compression,
+/// `expansion_viscosity` with `q_exp` in expansion) and node forces
+/// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np]. With `limiter` the divergence in the
+/// compression q is `limited_divergence` (q acts in shocks, not in smooth convergence).
 #[allow(clippy::too_many_arguments)]
-pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, limiter: bool) {
+pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, limiter: bool, q_exp: f64) {
     let off = corner_offsets(g);
     let dxq = g.cell_volume().cbrt();
     let np = NodePtr(n.v.as_mut_ptr());
@@ -488,7 +502,8 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
             let st = stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
             // SAFETY: layer colouring makes node planes disjoint between threads; the
             // velocities read here are not written in this pass.
-            let div;
+            // the plain divergence ∇·u and the one the compression q sees (limited)
+            let (div, div_q);
             {
                 let mut l = [0.0; 3];
                 for k in 0..8 {
@@ -497,14 +512,15 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
                         l[d] += nd.ub[d] * st.gs[k][d];
                     }
                 }
-                div = if limiter && l[0] + l[1] + l[2] < 0.0 {
+                div = l[0] + l[1] + l[2];
+                div_q = if limiter && div < 0.0 {
                     let c = [st.base % sx, (st.base % sxy) / sx, st.base / sxy];
-                    limited_divergence(g, np, &off, &inv, c, st.base, l)
+                    limited_divergence(g, np, &off, &inv, c, st.base, l).min(0.0)
                 } else {
-                    l[0] + l[1] + l[2]
+                    div
                 };
             }
-            let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div, dxq);
+            let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div_q, dxq) + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], div, dxq);
             // SAFETY: each particle index is visited once.
             unsafe { qp.set(i, qi) };
             let v = parts.volume(i);
