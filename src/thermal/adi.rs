@@ -221,10 +221,10 @@ struct Scratch {
     zero: Vec<f64>,
     /// The solution at the previous position of the back substitution (m).
     xprev: Vec<f64>,
-    /// One row (nx) of x-face conductances.
+    /// The plane's x-face conductances, rows contiguous (nx ny).
     gxr: Vec<f64>,
     /// Plane buffers (nx ny): x-face conductance, residual and heat capacity transposed
-    /// (x lines contiguous), y-face conductance, body-surface conductances along x
+    /// (x positions of one line at stride ny, the lines of a position contiguous), y-face conductance, body-surface conductances along x
     /// (transposed) and y; one row (nx) of z-face conductance to the plane below and of
     /// the residual.
     gx_t: Vec<f64>,
@@ -396,6 +396,26 @@ fn forward_row<const MUL: bool>(tdt: f64, glo: &[f64], ghi: &[f64], cc: &[f64], 
     }
 }
 
+/// The transpose of an `na` × `nb` plane, `dst[i nb + j] = src[j na + i]`
+/// (i < na, j < nb), in 8 × 8 tiles so that both sides touch whole cache lines.
+#[inline(always)]
+fn transpose_plane(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
+    const B: usize = 8;
+    let (src, dst) = (&src[..na * nb], &mut dst[..na * nb]);
+    for j0 in (0..nb).step_by(B) {
+        let j1 = (j0 + B).min(nb);
+        for i0 in (0..na).step_by(B) {
+            let i1 = (i0 + B).min(na);
+            for i in i0..i1 {
+                for j in j0..j1 {
+                    // SAFETY: i < na and j < nb, so both offsets are below na nb
+                    unsafe { *dst.get_unchecked_mut(i * nb + j) = *src.get_unchecked(j * na + i) };
+                }
+            }
+        }
+    }
+}
+
 /// Everything the per-plane and per-row kernels read, for one Picard pass.
 struct PassCtx<'a> {
     n: [usize; 3],
@@ -433,7 +453,7 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
     }
     grow(&mut s.gzl, nx);
     grow(&mut s.acc, nx);
-    grow(&mut s.gxr, nx);
+    grow(&mut s.gxr, pl);
     if cx.surface {
         grow(&mut s.bx_t, pl);
         grow(&mut s.by, pl);
@@ -447,7 +467,7 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
         let tc = &t[r..r + nx];
         let acc = &mut s.acc[..nx];
         // x faces (stored transposed) and fluxes
-        let gxr = &mut s.gxr[..nx];
+        let gxr = &mut s.gxr[r - o..r - o + nx];
         for i in 0..nx - 1 {
             let g = harmonic_g(kc[i], kc[i + 1], i0);
             gxr[i] = g;
@@ -457,9 +477,6 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
         acc[nx - 1] = 0.0;
         for i in 1..nx {
             acc[i] += gxr[i - 1] * (tc[i - 1] - tc[i]);
-        }
-        for i in 0..nx {
-            s.gx_t[i * ny + j] = gxr[i];
         }
         // y faces
         if j > 0 {
@@ -570,7 +587,8 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
                 s.by[j * nx + i] = by;
             }
         }
-        // right-hand side Δt (A Tⁿ + S + b), transposed for the x sweep
+        // right-hand side Δt (A Tⁿ + S + b), into w (transposed for the x sweep below)
+        let wr = &mut w[r - o..r - o + nx];
         for i in 0..nx {
             let c = r + i;
             let vac = cx.has_vacuum && cx.mat[c] == VACUUM;
@@ -579,10 +597,12 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
                 _ => 0.0,
             };
             ssum += src;
-            s.r_t[i * ny + j] = if vac { 0.0 } else { cx.dt * (acc[i] + src) };
-            s.cap_t[i * ny + j] = cap[c];
+            wr[i] = if vac { 0.0 } else { cx.dt * (acc[i] + src) };
         }
     }
+    transpose_plane(&s.gxr[..pl], &mut s.gx_t[..pl], nx, ny);
+    transpose_plane(w, &mut s.r_t[..pl], nx, ny);
+    transpose_plane(&cap[o..o + pl], &mut s.cap_t[..pl], nx, ny);
     let fg = cx.face_g;
     let tdt = cx.tdt;
     let ex;
@@ -593,11 +613,7 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
         let bx = if cx.surface { Some((s.bx_t.as_ptr(), ny)) } else { None };
         let (gx_t, cap_t, r_t) = (s.gx_t.as_ptr(), s.cap_t.as_ptr(), s.r_t.as_mut_ptr());
         ex = solve_lines::<false>(nx, ny, ny, tdt, gx_t, cap_t, bx, &fg[0][ny * kk..], &fg[1][ny * kk..], r_t, None, s).0;
-        for j in 0..ny {
-            for i in 0..nx {
-                w[j * nx + i] = s.r_t[i * ny + j];
-            }
-        }
+        transpose_plane(&s.r_t[..pl], w, ny, nx);
         let by = if cx.surface { Some((s.by.as_ptr(), nx)) } else { None };
         let gy = s.gy.as_ptr();
         ey = solve_lines::<true>(ny, nx, nx, tdt, gy, cap[o..].as_ptr(), by, &fg[2][nx * kk..], &fg[3][nx * kk..], w.as_mut_ptr(), None, s).0;
@@ -718,6 +734,163 @@ fn coef_uniform(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], t1: &[f64], 
     coef_uniform_impl(ku, cu, theta, t0, t1, h, r, k, cap)
 }
 
+/// The step's first pass over a plane of one material with uniform k and Cp tables, with
+/// history: checks the cells (ρ and T finite and > 0: returns `bad`) and that `t` is what
+/// the last step returned (`same`: `t` = `w`, material unchanged), sets Tⁿ (`t0`) := `t`,
+/// the first iterate `g` := Tⁿ + f (Tⁿ − Tⁿ⁻¹) (at least Tⁿ/2), and its coefficients k and
+/// C as [`coef_uniform_impl`] (same arithmetic, so the same bits). If `same` fails the
+/// caller discards the iterate and its coefficients.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn check_extrapolate_coef_impl(
+    ku: &Uniform,
+    cu: &Uniform,
+    theta: f64,
+    f: f64,
+    m0: u16,
+    t: &[f64],
+    r: &[f64],
+    lm: &[u16],
+    w: &[f64],
+    h: &[f64],
+    t0: &mut [f64],
+    g: &mut [f64],
+    k: &mut [f64],
+    cap: &mut [f64],
+) -> (bool, bool) {
+    let n = t.len();
+    let (r, lm, w, h, t0, g, k, cap) = (&r[..n], &lm[..n], &w[..n], &h[..n], &mut t0[..n], &mut g[..n], &mut k[..n], &mut cap[..n]);
+    let t = &t[..n];
+    let (mut bad, mut same) = (false, true);
+    for c in 0..n {
+        // NaN fails every comparison; ∞ fails the upper bound
+        bad |= !((r[c] > 0.0) & (r[c] < f64::INFINITY) & (t[c] > 0.0) & (t[c] < f64::INFINITY));
+        same &= (t[c] == w[c]) & (lm[c] == m0);
+    }
+    for c in 0..n {
+        let tc = t[c];
+        let x = tc + f * (tc - t0[c]);
+        let half = 0.5 * tc;
+        let gc = if x > half { x } else { half };
+        t0[c] = tc;
+        g[c] = gc;
+        let d = gc - tc;
+        k[c] = ku.at(tc + theta * d);
+        cap[c] = r[c] * ((cu.integral(gc) - h[c]) / d);
+    }
+    for c in 0..n {
+        let d = g[c] - t0[c];
+        if !(d.abs() > 1e-9 * (1.0 + t0[c].abs())) {
+            cap[c] = r[c] * cu.at(t0[c] + 0.5 * d);
+        }
+    }
+    (bad, same)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn check_extrapolate_coef_avx2(
+    ku: &Uniform,
+    cu: &Uniform,
+    theta: f64,
+    f: f64,
+    m0: u16,
+    t: &[f64],
+    r: &[f64],
+    lm: &[u16],
+    w: &[f64],
+    h: &[f64],
+    t0: &mut [f64],
+    g: &mut [f64],
+    k: &mut [f64],
+    cap: &mut [f64],
+) -> (bool, bool) {
+    check_extrapolate_coef_impl(ku, cu, theta, f, m0, t, r, lm, w, h, t0, g, k, cap)
+}
+
+/// [`check_extrapolate_coef_impl`], with AVX2 when `avx2`.
+#[allow(clippy::too_many_arguments)]
+fn check_extrapolate_coef(
+    ku: &Uniform,
+    cu: &Uniform,
+    theta: f64,
+    f: f64,
+    m0: u16,
+    t: &[f64],
+    r: &[f64],
+    lm: &[u16],
+    w: &[f64],
+    h: &[f64],
+    t0: &mut [f64],
+    g: &mut [f64],
+    k: &mut [f64],
+    cap: &mut [f64],
+    avx2: bool,
+) -> (bool, bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: the CPU has AVX2 (checked by the caller)
+        return unsafe { check_extrapolate_coef_avx2(ku, cu, theta, f, m0, t, r, lm, w, h, t0, g, k, cap) };
+    }
+    let _ = avx2;
+    check_extrapolate_coef_impl(ku, cu, theta, f, m0, t, r, lm, w, h, t0, g, k, cap)
+}
+
+/// Accept the new iterate `w` of cells of one material with uniform Cp table: `t` := `w`,
+/// `h` := ∫Cp dT at `w`; returns (min w, max w, Σ ρ ΔH) (the sum in four interleaved
+/// partial sums, so the loop vectorises; fixed order, independent of the threads).
+#[inline(always)]
+fn accept_uniform_impl(cu: &Uniform, w: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64]) -> (f64, f64, f64) {
+    const L: usize = 4;
+    let n = t.len();
+    let (w, r, h) = (&w[..n], &r[..n], &mut h[..n]);
+    let (mut lo, mut hi, mut dh) = ([f64::INFINITY; L], [0.0f64; L], [0.0f64; L]);
+    let mut c0 = 0;
+    while c0 + L <= n {
+        for l in 0..L {
+            let c = c0 + l;
+            let x = w[c];
+            lo[l] = if x < lo[l] { x } else { lo[l] };
+            hi[l] = if x > hi[l] { x } else { hi[l] };
+            let hn = cu.integral(x);
+            dh[l] += r[c] * (hn - h[c]);
+            h[c] = hn;
+            t[c] = x;
+        }
+        c0 += L;
+    }
+    for c in c0..n {
+        let x = w[c];
+        lo[0] = if x < lo[0] { x } else { lo[0] };
+        hi[0] = if x > hi[0] { x } else { hi[0] };
+        let hn = cu.integral(x);
+        dh[0] += r[c] * (hn - h[c]);
+        h[c] = hn;
+        t[c] = x;
+    }
+    let lo = lo.iter().fold(f64::INFINITY, |a, &v| if v < a { v } else { a });
+    let hi = hi.iter().fold(0.0f64, |a, &v| if v > a { v } else { a });
+    (lo, hi, (dh[0] + dh[1]) + (dh[2] + dh[3]))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn accept_uniform_avx2(cu: &Uniform, w: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64]) -> (f64, f64, f64) {
+    accept_uniform_impl(cu, w, r, h, t)
+}
+
+/// [`accept_uniform_impl`], with AVX2 when `avx2`.
+fn accept_uniform(cu: &Uniform, w: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], avx2: bool) -> (f64, f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: the CPU has AVX2 (checked by the caller)
+        return unsafe { accept_uniform_avx2(cu, w, r, h, t) };
+    }
+    let _ = avx2;
+    accept_uniform_impl(cu, w, r, h, t)
+}
+
 /// The conduction solver: owns its work arrays; call [`Conduction::step`] repeatedly.
 pub struct Conduction {
     grid: Grid,
@@ -746,6 +919,8 @@ pub struct Conduction {
     /// Per-plane and per-row partial sums (combined in order: thread-count independent).
     plane_sums: Vec<PlaneSums>,
     row_sums: Vec<(f64, f64)>,
+    /// Per plane: k and C of the first iterate already computed by the step's first pass.
+    coef_done: Vec<bool>,
     /// The materials' properties the prepared tables were built from.
     props_src: Vec<[Prop; 3]>,
     props: Vec<ThermalProps>,
@@ -797,6 +972,7 @@ impl Conduction {
             face_g: sizes.map(|s| vec![0.0; s]),
             plane_sums: vec![[0.0; 4]; nz],
             row_sums: vec![(0.0, 0.0); ny],
+            coef_done: vec![false; nz],
             props_src: Vec::new(),
             props: Vec::new(),
             avx2: use_avx2(),
@@ -879,13 +1055,32 @@ impl Conduction {
         let hist = self.history;
         let f = if hist { dt / self.prev_dt } else { 0.0 };
         self.history = false;
+        let props = &self.props;
+        let (theta, avx2) = (self.params.theta, self.avx2);
         let (bad, nonlin, has_vacuum, same) = t
             .par_chunks(pl)
             .zip(rho.par_chunks(pl))
             .zip(mat.par_chunks(pl).zip(self.last_mat.par_chunks(pl)))
             .zip(self.t_old.par_chunks_mut(pl).zip(self.guess.par_chunks_mut(pl)))
-            .zip(self.w.par_chunks(pl))
-            .map(|((((t, r), (m, lm)), (t0, g)), w)| {
+            .zip(self.w.par_chunks(pl).zip(self.h_old.par_chunks(pl)))
+            .zip(self.k.par_chunks_mut(pl).zip(self.cap.par_chunks_mut(pl)))
+            .zip(self.coef_done.par_iter_mut())
+            .map(|((((((t, r), (m, lm)), (t0, g)), (w, h)), (k, cap)), done)| {
+                // one material with uniform k and Cp tables: the check, the extrapolated
+                // iterate and its coefficients in one vectorised loop
+                *done = false;
+                let uni = match m.first() {
+                    Some(&m0) if hist && m0 != VACUUM && (m0 as usize) < nmat && m.iter().all(|&q| q == m0) => {
+                        let pr = &props[m0 as usize];
+                        pr.k.uniform().zip(pr.cp.uniform()).map(|u| (m0, u))
+                    }
+                    _ => None,
+                };
+                if let Some((m0, (ku, cu))) = uni {
+                    let (bad, same) = check_extrapolate_coef(&ku, &cu, theta, f, m0, t, r, lm, w, h, t0, g, k, cap, avx2);
+                    *done = true;
+                    return (bad, !bad && !lin[m0 as usize], false, same);
+                }
                 let (mut bad, mut nl, mut vac, mut same) = (false, false, false, hist);
                 for c in 0..t.len() {
                     let mm = m[c];
@@ -923,6 +1118,7 @@ impl Conduction {
                         lm[c] = m[c];
                     }
                 });
+            self.coef_done.fill(false);
         }
         let linear = !radiative && !nonlin;
         let surface = has_vacuum && self.params.surface != BoundaryCondition::Insulated;
@@ -934,7 +1130,7 @@ impl Conduction {
         let mut relax = None;
         let vol = self.grid.cell_volume();
         for it in 1..=maxit {
-            self.coefficients(rho, mat, surface, relax);
+            self.coefficients(rho, mat, surface, relax, it == 1);
             let (loss_rate, src, e_sw, change) = self.pass(source, mat, dt, surface, has_vacuum);
             loss = vol * dt * (loss_rate + self.params.theta * e_sw);
             info.source_energy = vol * dt * src;
@@ -962,6 +1158,7 @@ impl Conduction {
         }
         // accept: t := w (the new iterate), ∫Cp dT carried for the next step
         let props = &self.props;
+        let avx2 = self.avx2;
         let parts: Vec<(f64, f64, f64)> = t
             .par_chunks_mut(pl)
             .zip(self.w.par_chunks(pl))
@@ -974,16 +1171,7 @@ impl Conduction {
                     _ => None,
                 };
                 if let Some(cu) = cu {
-                    for c in 0..t.len() {
-                        let x = w[c];
-                        lo = if x < lo { x } else { lo };
-                        hi = if x > hi { x } else { hi };
-                        let hn = cu.integral(x);
-                        dh += r[c] * (hn - h[c]);
-                        h[c] = hn;
-                        t[c] = x;
-                    }
-                    return (lo, hi, dh);
+                    return accept_uniform(&cu, w, r, h, t, avx2);
                 }
                 for c in 0..t.len() {
                     if m[c] == VACUUM {
@@ -1023,14 +1211,15 @@ impl Conduction {
 
     /// k, C (chord), surface resistance per cell, and the domain-face conductances, from
     /// the iterate (t_old, guess). With `relax` = Some(ω) the iterate first moves towards
-    /// the last pass's result: guess += ω (w − guess).
-    fn coefficients(&mut self, rho: &[f64], mat: &[u16], surface: bool, relax: Option<f64>) {
+    /// the last pass's result: guess += ω (w − guess). On the `first` pass of a step the
+    /// planes marked in `coef_done` keep their k and C.
+    fn coefficients(&mut self, rho: &[f64], mat: &[u16], surface: bool, relax: Option<f64>, first: bool) {
         let theta = self.params.theta;
         let sbc = self.params.surface;
         let plane = self.grid.n[0] * self.grid.n[1];
         let props = &self.props;
         let avx2 = self.avx2;
-        let (t0, h_old, w) = (&self.t_old, &self.h_old, &self.w);
+        let (t0, h_old, w, done) = (&self.t_old, &self.h_old, &self.w, &self.coef_done);
         self.k
             .par_chunks_mut(plane)
             .zip(self.cap.par_chunks_mut(plane))
@@ -1057,7 +1246,9 @@ impl Conduction {
                 };
                 if let Some((pr, ku, cu)) = fast {
                     let (t0, h, r) = (&t0[o..o + n], &h_old[o..o + n], &rho[o..o + n]);
-                    coef_uniform(&ku, &cu, theta, t0, t1, h, r, k, cap, avx2);
+                    if !(first && done[kk]) {
+                        coef_uniform(&ku, &cu, theta, t0, t1, h, r, k, cap, avx2);
+                    }
                     if surface {
                         for c in 0..n {
                             let tm = t0[c] + theta * (t1[c] - t0[c]);
