@@ -397,11 +397,18 @@ fn forward_row<const MUL: bool>(tdt: f64, glo: &[f64], ghi: &[f64], cc: &[f64], 
 }
 
 /// The transpose of an `na` × `nb` plane, `dst[i nb + j] = src[j na + i]`
-/// (i < na, j < nb), in 8 × 8 tiles so that both sides touch whole cache lines.
+/// (i < na, j < nb), in 8 × 8 tiles so that both sides touch whole cache lines; with
+/// `AVX` (only in the AVX2 kernels) and sides divisible by 4, in 4 × 4 register blocks.
 #[inline(always)]
-fn transpose_plane(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
+fn transpose_plane<const AVX: bool>(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
     const B: usize = 8;
     let (src, dst) = (&src[..na * nb], &mut dst[..na * nb]);
+    #[cfg(target_arch = "x86_64")]
+    if AVX && na % 4 == 0 && nb % 4 == 0 {
+        // SAFETY: AVX is set only in the kernels that run after the AVX2 check
+        unsafe { transpose_plane_avx2(src, dst, na, nb) };
+        return;
+    }
     for j0 in (0..nb).step_by(B) {
         let j1 = (j0 + B).min(nb);
         for i0 in (0..na).step_by(B) {
@@ -412,6 +419,33 @@ fn transpose_plane(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
                     unsafe { *dst.get_unchecked_mut(i * nb + j) = *src.get_unchecked(j * na + i) };
                 }
             }
+        }
+    }
+}
+
+/// [`transpose_plane`] for sides divisible by 4: 4 × 4 blocks transposed in registers
+/// (unpack, then swap 128-bit halves).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn transpose_plane_avx2(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
+    use std::arch::x86_64::*;
+    debug_assert!(src.len() >= na * nb && dst.len() >= na * nb && na % 4 == 0 && nb % 4 == 0);
+    let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+    for j in (0..nb).step_by(4) {
+        for i in (0..na).step_by(4) {
+            // rows j..j+4 of the source, columns i..i+4
+            let r0 = _mm256_loadu_pd(sp.add(j * na + i));
+            let r1 = _mm256_loadu_pd(sp.add((j + 1) * na + i));
+            let r2 = _mm256_loadu_pd(sp.add((j + 2) * na + i));
+            let r3 = _mm256_loadu_pd(sp.add((j + 3) * na + i));
+            let t0 = _mm256_unpacklo_pd(r0, r1);
+            let t1 = _mm256_unpackhi_pd(r0, r1);
+            let t2 = _mm256_unpacklo_pd(r2, r3);
+            let t3 = _mm256_unpackhi_pd(r2, r3);
+            _mm256_storeu_pd(dp.add(i * nb + j), _mm256_permute2f128_pd(t0, t2, 0x20));
+            _mm256_storeu_pd(dp.add((i + 1) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x20));
+            _mm256_storeu_pd(dp.add((i + 2) * nb + j), _mm256_permute2f128_pd(t0, t2, 0x31));
+            _mm256_storeu_pd(dp.add((i + 3) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x31));
         }
     }
 }
@@ -444,7 +478,7 @@ type PlaneSums = [f64; 4];
 /// Residual and the x and y sweeps of plane `kk`, in `w` (this plane, nx ny): on return
 /// `w` holds Δ₂ and `gz` (this plane) the conductances of the faces to plane kk + 1.
 #[inline(always)]
-fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &mut Scratch) -> PlaneSums {
+fn plane_pass_impl<const AVX: bool>(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &mut Scratch) -> PlaneSums {
     let [nx, ny, nz] = cx.n;
     let pl = nx * ny;
     let o = kk * pl;
@@ -589,6 +623,14 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
         }
         // right-hand side Δt (A Tⁿ + S + b), into w (transposed for the x sweep below)
         let wr = &mut w[r - o..r - o + nx];
+        if !cx.has_vacuum && cx.source.is_none() {
+            // the common case as one vector loop (`+ 0.0`: the bits of the general loop)
+            let acc = &acc[..nx];
+            for i in 0..nx {
+                wr[i] = cx.dt * (acc[i] + 0.0);
+            }
+            continue;
+        }
         for i in 0..nx {
             let c = r + i;
             let vac = cx.has_vacuum && cx.mat[c] == VACUUM;
@@ -600,9 +642,9 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
             wr[i] = if vac { 0.0 } else { cx.dt * (acc[i] + src) };
         }
     }
-    transpose_plane(&s.gxr[..pl], &mut s.gx_t[..pl], nx, ny);
-    transpose_plane(w, &mut s.r_t[..pl], nx, ny);
-    transpose_plane(&cap[o..o + pl], &mut s.cap_t[..pl], nx, ny);
+    transpose_plane::<AVX>(&s.gxr[..pl], &mut s.gx_t[..pl], nx, ny);
+    transpose_plane::<AVX>(w, &mut s.r_t[..pl], nx, ny);
+    transpose_plane::<AVX>(&cap[o..o + pl], &mut s.cap_t[..pl], nx, ny);
     let fg = cx.face_g;
     let tdt = cx.tdt;
     let ex;
@@ -613,7 +655,7 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
         let bx = if cx.surface { Some((s.bx_t.as_ptr(), ny)) } else { None };
         let (gx_t, cap_t, r_t) = (s.gx_t.as_ptr(), s.cap_t.as_ptr(), s.r_t.as_mut_ptr());
         ex = solve_lines::<false>(nx, ny, ny, tdt, gx_t, cap_t, bx, &fg[0][ny * kk..], &fg[1][ny * kk..], r_t, None, s).0;
-        transpose_plane(&s.r_t[..pl], w, ny, nx);
+        transpose_plane::<AVX>(&s.r_t[..pl], w, ny, nx);
         let by = if cx.surface { Some((s.by.as_ptr(), nx)) } else { None };
         let gy = s.gy.as_ptr();
         ey = solve_lines::<true>(ny, nx, nx, tdt, gy, cap[o..].as_ptr(), by, &fg[2][nx * kk..], &fg[3][nx * kk..], w.as_mut_ptr(), None, s).0;
@@ -624,7 +666,7 @@ fn plane_pass_impl(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &m
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn plane_pass_avx2(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], s: &mut Scratch) -> PlaneSums {
-    plane_pass_impl(cx, kk, w, gz, s)
+    plane_pass_impl::<true>(cx, kk, w, gz, s)
 }
 
 fn plane_pass(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], avx2: bool) -> PlaneSums {
@@ -635,7 +677,7 @@ fn plane_pass(cx: &PassCtx, kk: usize, w: &mut [f64], gz: &mut [f64], avx2: bool
             return unsafe { plane_pass_avx2(cx, kk, w, gz, s) };
         }
         let _ = avx2;
-        plane_pass_impl(cx, kk, w, gz, s)
+        plane_pass_impl::<false>(cx, kk, w, gz, s)
     })
 }
 
