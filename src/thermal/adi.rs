@@ -38,9 +38,11 @@
 //! time error, and the time error falls at second order (1.97, 2.01).
 //!
 //! One Picard pass, with few passes over memory: (1) k, C and the surface resistance per
-//! cell; (2) per z plane, in parallel: the face conductances of the plane (harmonic means;
-//! the z faces kept for the z sweep), the right-hand side, the x sweep on the plane
-//! transposed into per-thread buffers (x lines contiguous) and the y sweep in place;
+//! cell (on a step's first pass, for planes of one material with uniform tables, in the
+//! same loop as the input check and the extrapolated iterate); (2) per z plane, in
+//! parallel: the face conductances of the plane (harmonic means; the z faces kept for the
+//! z sweep), the right-hand side, the x sweep on the plane transposed into per-thread
+//! buffers (8 × 8 tiles, AVX2 4 × 4 register blocks) and the y sweep in place;
 //! (3) per y row, in parallel: the z sweep, the new iterate Tⁿ + Δ₃ and its change. Every
 //! sweep solves its lines with the Thomas algorithm interleaved (the lines of one position
 //! contiguous, so the recurrence runs over vector lanes; AVX2 when the CPU has it, without
