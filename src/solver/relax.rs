@@ -2,8 +2,10 @@
 //! and damage stages run without deposition while every particle velocity is damped,
 //! du/dt = −u/τ_d, until the body is at rest in equilibrium with its temperature field.
 //! The equilibrium is the thermoelastic(-plastic) state of that field: incompatible thermal
-//! strains leave residual stress, free surfaces stay traction-free, and yield and damage act
-//! during the relaxation as in the dynamic phase (a yielding residual state is kept).
+//! strains leave residual stress, free surfaces stay traction-free, yield acts during the
+//! relaxation as in the dynamic phase (a yielding residual state is kept), and fractured
+//! particles carry no tension. The damage kinetics (a rate in real time) is frozen: the
+//! relaxation's pseudo-time transient is not a physical history (`Stage::set_pseudo_time`).
 //! The kinetic energy taken by the damping leaves the system (it is returned for the
 //! energy balance); the internal energy, and so the thermal strain, is untouched.
 //!
@@ -101,9 +103,25 @@ pub fn relax(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic) -> 
     let mut out = Relaxation { damping_time_s: q.damping_time, ..Default::default() };
     let (mut ke, mut ke_peak) = (kinetic(&st.particles), 0.0f64);
     let mut backup = st.particles.clone();
+    for s in stages.iter_mut() {
+        s.set_pseudo_time(true);
+    }
+    let r = relax_loop(st, stages, q, &mut out, &mut ke, &mut ke_peak, &mut backup, e_scale);
+    for s in stages.iter_mut() {
+        s.set_pseudo_time(false);
+    }
+    r?;
+    out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
+    out.wall_s = wall.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// The damped steps of [`relax`] until equilibrium or the step cap.
+#[allow(clippy::too_many_arguments)]
+fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, out: &mut Relaxation, ke: &mut f64, ke_peak: &mut f64, backup: &mut Particles, e_scale: f64) -> Result<(), String> {
     loop {
-        ke_peak = ke_peak.max(ke);
-        if out.pseudo_time_s >= q.damping_time && (ke <= q.tolerance * ke_peak || ke_peak <= 1e-15 * e_scale) {
+        *ke_peak = ke_peak.max(*ke);
+        if out.pseudo_time_s >= q.damping_time && (*ke <= q.tolerance * *ke_peak || *ke_peak <= 1e-15 * e_scale) {
             out.converged = true;
             break;
         }
@@ -139,9 +157,7 @@ pub fn relax(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic) -> 
         out.damped_energy_J += damp(&mut st.particles, dt, q.damping_time);
         out.pseudo_time_s += dt;
         out.steps += 1;
-        ke = kinetic(&st.particles);
+        *ke = kinetic(&st.particles);
     }
-    out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
-    out.wall_s = wall.elapsed().as_secs_f64();
-    Ok(out)
+    Ok(())
 }

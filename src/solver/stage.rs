@@ -95,6 +95,10 @@ pub trait Stage: Send {
     /// Forget anything cached from the particle order (called when the stepper restores
     /// the particles after a rejected step).
     fn invalidate(&mut self) {}
+    /// Pseudo-time on (the quasi-static relaxation between pulses) or off: a stage whose
+    /// model is a rate in real time (damage kinetics) must not integrate it over the
+    /// relaxation's pseudo-time, whose transient is not a physical history.
+    fn set_pseudo_time(&mut self, _on: bool) {}
     /// What the stage caches between steps that its results depend on (saved in
     /// checkpoints so that a resumed run repeats the uninterrupted one bit for bit).
     fn cache(&self) -> Vec<u32> {

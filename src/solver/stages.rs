@@ -73,13 +73,16 @@ pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>
 /// particle has its stresses relaxed (it gets a free surface).
 pub struct DamageStage {
     models: Vec<Option<Kanel>>,
+    /// In the quasi-static relaxation: fractured particles still carry no tension, but
+    /// pores do not grow and σ_max does not record the pseudo-time transient.
+    pseudo_time: bool,
 }
 
 impl DamageStage {
     /// The damage stage of `materials` (by material index; a material without a Kanel
     /// spec takes no damage).
     pub fn new(materials: &[crate::material::Material]) -> Result<DamageStage, String> {
-        Ok(DamageStage { models: materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()? })
+        Ok(DamageStage { models: materials.iter().map(Kanel::try_from_material).collect::<Result<Vec<_>, _>>()?, pseudo_time: false })
     }
 }
 
@@ -100,6 +103,9 @@ impl Stage for DamageStage {
     }
     fn dt_limit(&self, _state: &State) -> Option<DtLimit> {
         None
+    }
+    fn set_pseudo_time(&mut self, on: bool) {
+        self.pseudo_time = on;
     }
     fn run(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
         let p = &mut st.particles;
@@ -122,7 +128,7 @@ impl Stage for DamageStage {
                 if kanel_1996::relax_fractured(&mut s6, &mut pr) {
                     p.p[i] = pr;
                 }
-            } else {
+            } else if !self.pseudo_time {
                 let sigma = kanel_1996::mean_tension(&s6, p.p[i]);
                 let newly = k.step(&mut dm.vp[i], &mut dm.sigma_max[i], &mut dm.fractured[i], sigma, dt);
                 if newly {
