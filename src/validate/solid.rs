@@ -258,7 +258,11 @@ pub fn gaussian_cylinder_peak_hoop() -> (f64, f64) {
         let x = 0.5 * rho * rho;
         (-(-x).exp_m1()) / (2.0 * x) - (-x).exp()
     };
-    let (mut a, mut b) = (1.0f64, 5.0f64);
+    golden_max(f, 1.0, 5.0)
+}
+
+/// The maximum of a unimodal `f` on [a, b] by golden-section search: (f(r), r).
+fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> (f64, f64) {
     let gr = (5f64.sqrt() - 1.0) / 2.0;
     for _ in 0..200 {
         let c = b - gr * (b - a);
@@ -810,19 +814,7 @@ pub fn heated_slab_spall(level: usize) -> Result<Vec<Metric>, String> {
 /// by golden-section search of [`gaussian_cylinder`] over r ∈ [σ, 5σ].
 pub fn gaussian_cylinder_peak_hoop_finite(b_over_sigma: f64) -> (f64, f64) {
     let f = |r: f64| gaussian_cylinder(r, 1.0, 1.0, 1.0, 1.0, 0.0, Some(b_over_sigma)).1;
-    let (mut a, mut b) = (1.0f64, 5.0f64);
-    let gr = (5f64.sqrt() - 1.0) / 2.0;
-    for _ in 0..200 {
-        let c = b - gr * (b - a);
-        let d = a + gr * (b - a);
-        if f(c) > f(d) {
-            b = d
-        } else {
-            a = c
-        }
-    }
-    let r = 0.5 * (a + b);
-    (f(r), r)
+    golden_max(f, 1.0, 5.0)
 }
 
 /// solid-heated-cylinder (validation/solid-heated-cylinder): a graphite cylinder
