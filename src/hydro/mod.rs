@@ -238,9 +238,9 @@ pub fn scatter_mass_momentum(g: &Grid, parts: &Particles, cell_start: &[u32], n:
     });
 }
 
-/// Sum the two copies of nodes on periodic axes (x, then y, then z: corners get all
-/// copies); `sum(a, b)` sets the chosen fields of both nodes to their sum.
-pub fn fold_periodic(g: &Grid, v: &mut [Node], sum: impl Fn(&mut Node, &mut Node)) {
+/// The node index pairs (low copy, high copy) of every periodic axis, x then y then z
+/// (so a fold over them gives corners all their copies), in a fixed order.
+fn periodic_pairs(g: &Grid, mut pair: impl FnMut(usize, usize)) {
     let nn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
     for a in 0..3 {
         if g.boundary[a] != Boundary::Periodic {
@@ -254,13 +254,19 @@ pub fn fold_periodic(g: &Grid, v: &mut [Node], sum: impl Fn(&mut Node, &mut Node
                 lo[c] = jc;
                 let mut hi = lo;
                 hi[a] = g.n[a];
-                let il = g.node_idx(lo[0], lo[1], lo[2]);
-                let ih = g.node_idx(hi[0], hi[1], hi[2]);
-                let (x, y) = v.split_at_mut(ih);
-                sum(&mut x[il], &mut y[0]);
+                pair(g.node_idx(lo[0], lo[1], lo[2]), g.node_idx(hi[0], hi[1], hi[2]));
             }
         }
     }
+}
+
+/// Sum the two copies of nodes on periodic axes (x, then y, then z: corners get all
+/// copies); `sum(a, b)` sets the chosen fields of both nodes to their sum.
+pub fn fold_periodic(g: &Grid, v: &mut [Node], sum: impl Fn(&mut Node, &mut Node)) {
+    periodic_pairs(g, |il, ih| {
+        let (x, y) = v.split_at_mut(ih);
+        sum(&mut x[il], &mut y[0]);
+    });
 }
 
 /// Sum of `a` and `b` into both (for `fold_periodic`).
@@ -688,31 +694,14 @@ pub fn musl_floored_nodes(g: &Grid, parts: &Particles, cell_start: &[u32], n: &m
 /// `fold_periodic` of the momentum restricted to floored nodes (the only ones
 /// `musl_floored_nodes` fills).
 fn fold_periodic_masked(g: &Grid, n: &mut Nodes) {
-    let nn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
-    for a in 0..3 {
-        if g.boundary[a] != Boundary::Periodic {
-            continue;
-        }
-        let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-        for jb in 0..nn[b] {
-            for jc in 0..nn[c] {
-                let mut lo = [0usize; 3];
-                lo[b] = jb;
-                lo[c] = jc;
-                let mut hi = lo;
-                hi[a] = g.n[a];
-                let il = g.node_idx(lo[0], lo[1], lo[2]);
-                let ih = g.node_idx(hi[0], hi[1], hi[2]);
-                if n.clip[il] & FLOORED == 0 {
-                    continue;
-                }
-                let (x, y) = n.v.split_at_mut(ih);
-                for k in 0..3 {
-                    both(&mut x[il].p[k], &mut y[0].p[k]);
-                }
+    periodic_pairs(g, |il, ih| {
+        if n.clip[il] & FLOORED != 0 {
+            let (x, y) = n.v.split_at_mut(ih);
+            for k in 0..3 {
+                both(&mut x[il].p[k], &mut y[0].p[k]);
             }
         }
-    }
+    });
 }
 
 /// First particle whose step is not admissible.
