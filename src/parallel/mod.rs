@@ -18,6 +18,7 @@ use std::rc::Rc;
 
 #[cfg(feature = "mpi")]
 pub mod mpi;
+pub mod conduction;
 pub mod dist;
 pub mod slab;
 pub mod sweep;

@@ -132,6 +132,270 @@ pub fn solve(comm: &dyn Comm, a: &[f64], b: &[f64], c: &[f64], d: &[f64]) -> Res
     Ok(local_back(&ls, r, &xs))
 }
 
+/// Doubles per line of a [`Batch`]'s summary: the interface row (a, b, c, d) and the affine
+/// forms (u, v, w) of the first and last interior rows (the block's interior row count,
+/// the same for every line, is sent once in front).
+pub const LANE_SUMMARY: usize = 10;
+
+/// The three phases of [`solve`] for `m` lines at once, every line split over the ranks in
+/// the same blocks (rank r holds `n` consecutive rows of each). The lines are interleaved,
+/// row q of line l at `q m + l`, so every recurrence runs over contiguous lanes; the
+/// arithmetic of each line is that of [`local_forward`], [`interface_values`] and
+/// [`local_back`] (tested bit for bit), so that the ranks exchange one summary of
+/// 1 + 10 m doubles per rank for all the lines instead of one collective per line. Buffers
+/// are kept between calls.
+#[derive(Default)]
+pub struct Batch {
+    r: usize,
+    p: usize,
+    n: usize,
+    m: usize,
+    /// Interior rows (all rows on the last rank, all but the interface row elsewhere).
+    ni: usize,
+    cp: Vec<f64>,
+    /// The affine forms x = u + v X_{r−1} + w X_r of the interior rows.
+    u: Vec<f64>,
+    v: Vec<f64>,
+    w: Vec<f64>,
+    /// The rows' coefficients of one position, filled by the caller.
+    row: [Vec<f64>; 4],
+    /// Per line: the interface row and the first and last affine forms.
+    summary: Vec<f64>,
+    /// X_{r−1} and X_r per line, after [`Batch::interface`].
+    xl: Vec<f64>,
+    xr: Vec<f64>,
+    mtx: Vec<f64>,
+    xs: Vec<f64>,
+}
+
+impl Batch {
+    /// Phase 1 on rank `r` of `p`, which holds rows `0..n` of its block of each of `m`
+    /// lines: `fill(q, a, b, c, d)` gives the `m` lines' coefficients of local row q.
+    pub fn forward(&mut self, r: usize, p: usize, n: usize, m: usize, mut fill: impl FnMut(usize, &mut [f64], &mut [f64], &mut [f64], &mut [f64])) -> Result<(), String> {
+        if n == 0 {
+            return Err(format!("distributed sweep: rank {r} holds no row (more ranks than rows)"));
+        }
+        let last = r + 1 == p;
+        let ni = if last { n } else { n - 1 };
+        (self.r, self.p, self.n, self.m, self.ni) = (r, p, n, m, ni);
+        for v in [&mut self.cp, &mut self.u, &mut self.v, &mut self.w] {
+            v.resize(ni * m, 0.0);
+        }
+        for v in self.row.iter_mut() {
+            v.resize(m, 0.0);
+        }
+        self.summary.resize(LANE_SUMMARY * m, 0.0);
+        let mut ok = true;
+        let [ra, rb, rc, rd] = &mut self.row;
+        for q in 0..n {
+            fill(q, &mut ra[..m], &mut rb[..m], &mut rc[..m], &mut rd[..m]);
+            if q == ni {
+                // the interface row (a non-last rank's last row)
+                for l in 0..m {
+                    self.summary[LANE_SUMMARY * l..LANE_SUMMARY * l + 4].copy_from_slice(&[ra[l], rb[l], rc[l], rd[l]]);
+                }
+                break;
+            }
+            let (done, cur) = self.cp.split_at_mut(q * m);
+            let (cpp, cpc) = (&done[done.len().saturating_sub(m)..], &mut cur[..m]);
+            let (ud, uc) = self.u.split_at_mut(q * m);
+            let (vd, vc) = self.v.split_at_mut(q * m);
+            let (wd, wc) = self.w.split_at_mut(q * m);
+            let (pu, pv, pw) = (&ud[ud.len().saturating_sub(m)..], &vd[vd.len().saturating_sub(m)..], &wd[wd.len().saturating_sub(m)..]);
+            let (uc, vc, wc) = (&mut uc[..m], &mut vc[..m], &mut wc[..m]);
+            let lastrow = q + 1 == ni;
+            for l in 0..m {
+                // `tridiag::segment_forward` on the padded block (row q is its row q + pad)
+                let ai = if q == 0 { 0.0 } else { ra[l] };
+                let ci = if lastrow { 0.0 } else { rc[l] };
+                let den = if q == 0 { rb[l] } else { rb[l] - ai * cpp[l] };
+                ok &= den != 0.0 && den.is_finite();
+                let inv = 1.0 / den;
+                cpc[l] = ci * inv;
+                let (u0, v0, w0) = if q == 0 { (0.0, 0.0, 0.0) } else { (pu[l], pv[l], pw[l]) };
+                let fv = if q == 0 && r > 0 { -ra[l] } else { 0.0 };
+                let fw = if lastrow && !last { -rc[l] } else { 0.0 };
+                uc[l] = (rd[l] - ai * u0) * inv;
+                vc[l] = (fv - ai * v0) * inv;
+                wc[l] = (fw - ai * w0) * inv;
+            }
+        }
+        if !ok {
+            return Err(format!("distributed sweep: zero or non-finite pivot on rank {r}"));
+        }
+        for q in (0..ni.saturating_sub(1)).rev() {
+            let c = &self.cp[q * m..(q + 1) * m];
+            for x in [&mut self.u, &mut self.v, &mut self.w] {
+                let (cur, next) = x[q * m..(q + 2) * m].split_at_mut(m);
+                for l in 0..m {
+                    cur[l] -= c[l] * next[l];
+                }
+            }
+        }
+        if ni > 0 {
+            for l in 0..m {
+                let s = &mut self.summary[LANE_SUMMARY * l..LANE_SUMMARY * (l + 1)];
+                let (f, e) = (l, (ni - 1) * m + l);
+                s[4..10].copy_from_slice(&[self.u[f], self.v[f], self.w[f], self.u[e], self.v[e], self.w[e]]);
+            }
+        }
+        Ok(())
+    }
+
+    /// Interior rows of this rank's block (every line's), sent in front of the summaries.
+    pub fn interior_rows(&self) -> usize {
+        self.ni
+    }
+
+    /// This rank's summaries, `LANE_SUMMARY` doubles per line.
+    pub fn summary(&self) -> &[f64] {
+        &self.summary[..LANE_SUMMARY * self.m]
+    }
+
+    /// Phase 2: the interface values of this rank's lines from every rank's interior row
+    /// count and summaries (`ranks[s] = (ni_s, summaries of rank s)`, lines from `first`
+    /// on), the interface system of [`interface_values`] assembled directly.
+    pub fn interface(&mut self, ranks: &[(usize, &[f64])], first: usize) -> Result<(), String> {
+        let (p, m) = (self.p, self.m);
+        if ranks.len() != p {
+            return Err(format!("distributed sweep: {} summaries for {p} ranks", ranks.len()));
+        }
+        self.xl.resize(m, 0.0);
+        self.xr.resize(m, 0.0);
+        let q = p - 1;
+        if q == 0 {
+            return Ok(());
+        }
+        self.mtx.resize(q * (q + 1), 0.0);
+        self.xs.resize(q, 0.0);
+        let at = |r: usize, col: usize| r * (q + 1) + col;
+        for l in 0..m {
+            let lane = |s: usize| -> Result<&[f64], String> {
+                let (_, v) = ranks[s];
+                v.get(LANE_SUMMARY * (first + l)..LANE_SUMMARY * (first + l + 1)).ok_or_else(|| format!("distributed sweep: rank {s}'s summary is short"))
+            };
+            let mtx = &mut self.mtx;
+            mtx.fill(0.0);
+            for s in 0..q {
+                let (ni, sm) = (ranks[s].0, lane(s)?);
+                let (a, b, c, d) = (sm[0], sm[1], sm[2], sm[3]);
+                let mut rhs = d;
+                mtx[at(s, s)] += b;
+                // a x[i−1]: the last interior row of block s, or the previous interface
+                if ni == 0 {
+                    if s > 0 {
+                        mtx[at(s, s - 1)] += a;
+                    }
+                } else {
+                    let (u, v, w) = (sm[7], sm[8], sm[9]);
+                    rhs -= a * u;
+                    if s > 0 {
+                        mtx[at(s, s - 1)] += a * v;
+                    }
+                    mtx[at(s, s)] += a * w;
+                }
+                // c x[i+1]: the first row of block s + 1 (its interface if it has no other)
+                let (nn, sn) = (ranks[s + 1].0, lane(s + 1)?);
+                let (u, v, w) = if s + 1 < q && nn == 0 { (0.0, 0.0, 1.0) } else { (sn[4], sn[5], sn[6]) };
+                rhs -= c * u;
+                mtx[at(s, s)] += c * v;
+                if s + 1 < q {
+                    mtx[at(s, s + 1)] += c * w;
+                }
+                mtx[at(s, q)] = rhs;
+            }
+            // Gaussian elimination with partial pivoting (`tridiag::interface_solve`)
+            for col in 0..q {
+                let mut piv = col;
+                for r in col + 1..q {
+                    if mtx[at(r, col)].abs() > mtx[at(piv, col)].abs() {
+                        piv = r;
+                    }
+                }
+                if mtx[at(piv, col)] == 0.0 {
+                    return Err("distributed sweep: singular interface system".into());
+                }
+                if piv != col {
+                    for k in 0..=q {
+                        mtx.swap(at(piv, k), at(col, k));
+                    }
+                }
+                for r in col + 1..q {
+                    let f = mtx[at(r, col)] / mtx[at(col, col)];
+                    if f != 0.0 {
+                        for k in col..=q {
+                            mtx[at(r, k)] -= f * mtx[at(col, k)];
+                        }
+                    }
+                }
+            }
+            let xs = &mut self.xs;
+            for r in (0..q).rev() {
+                let mut s = mtx[at(r, q)];
+                for k in r + 1..q {
+                    s -= mtx[at(r, k)] * xs[k];
+                }
+                xs[r] = s / mtx[at(r, r)];
+            }
+            self.xl[l] = if self.r > 0 { xs[self.r - 1] } else { 0.0 };
+            self.xr[l] = if self.r < q { xs[self.r] } else { 0.0 };
+        }
+        Ok(())
+    }
+
+    /// Phase 3: the solution of local row q of the `m` lines into `x` (`segment_back`).
+    pub fn back(&self, q: usize, x: &mut [f64]) {
+        let m = self.m;
+        let x = &mut x[..m];
+        if q == self.ni {
+            x.copy_from_slice(&self.xr[..m]);
+            return;
+        }
+        let (u, v, w) = (&self.u[q * m..(q + 1) * m], &self.v[q * m..(q + 1) * m], &self.w[q * m..(q + 1) * m]);
+        if self.p == 1 {
+            x.copy_from_slice(u);
+            return;
+        }
+        let (xl, xr) = (&self.xl[..m], &self.xr[..m]);
+        for l in 0..m {
+            x[l] = u[l] + v[l] * xl[l] + w[l] * xr[l];
+        }
+    }
+
+    /// Rows of this rank's block.
+    pub fn rows(&self) -> usize {
+        self.n
+    }
+}
+
+/// Solve `m` lines distributed over `comm` ([`Batch`]): one all-gather of 1 + 10 m
+/// doubles per rank. Every rank joins the gather even after a local failure.
+pub fn solve_batch(comm: &dyn Comm, b: &mut Batch, n: usize, m: usize, fill: impl FnMut(usize, &mut [f64], &mut [f64], &mut [f64], &mut [f64])) -> Result<(), String> {
+    let (r, p) = (comm.rank(), comm.size());
+    let fwd = b.forward(r, p, n, m, fill);
+    if p == 1 {
+        return fwd;
+    }
+    let mut mine = Vec::with_capacity(1 + LANE_SUMMARY * m);
+    match &fwd {
+        Ok(()) => {
+            mine.push(b.interior_rows() as f64);
+            mine.extend_from_slice(b.summary());
+        }
+        Err(_) => mine.push(f64::NAN),
+    }
+    let all = comm.all_gather_f64(&mine);
+    fwd?;
+    let mut ranks = Vec::with_capacity(p);
+    for (s, v) in all.iter().enumerate() {
+        match v.first() {
+            Some(h) if h.is_finite() && v.len() == 1 + LANE_SUMMARY * m => ranks.push((*h as usize, &v[1..])),
+            _ => return Err(format!("distributed sweep: rank {s} failed its forward elimination")),
+        }
+    }
+    b.interface(&ranks, 0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,6 +440,49 @@ mod tests {
             let err = x.iter().zip(&xt).fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
             assert!(err <= 1e-13 * scale, "n {n} p {p}: error {err:e} against Thomas");
         }
+    }
+
+    /// The batched phases on interleaved lines give each line's per-line solution (the
+    /// same arithmetic: equal values), blocks down to one row, one rank included.
+    #[test]
+    fn batch_matches_the_per_line_sweep() {
+        for (n, p, m) in [(10, 3, 5), (7, 7, 3), (5, 2, 4), (64, 4, 9), (9, 1, 2), (6, 4, 1)] {
+            let lines: Vec<[Vec<f64>; 4]> = (0..m).map(|l| system(n, (n * 131 + p * 7 + l) as u64)).collect();
+            let mut batches: Vec<Batch> = (0..p).map(|_| Batch::default()).collect();
+            for (r, b) in batches.iter_mut().enumerate() {
+                let g = share(n, p, r);
+                b.forward(r, p, g.len(), m, |q, a, bb, c, d| {
+                    for l in 0..m {
+                        let i = g.start + q;
+                        (a[l], bb[l], c[l], d[l]) = (lines[l][0][i], lines[l][1][i], lines[l][2][i], lines[l][3][i]);
+                    }
+                })
+                .unwrap();
+            }
+            let sums: Vec<(usize, Vec<f64>)> = batches.iter().map(|b| (b.interior_rows(), b.summary().to_vec())).collect();
+            let ranks: Vec<(usize, &[f64])> = sums.iter().map(|(ni, v)| (*ni, v.as_slice())).collect();
+            let mut x = vec![vec![0.0; n]; m];
+            for (r, b) in batches.iter_mut().enumerate() {
+                b.interface(&ranks, 0).unwrap();
+                let g = share(n, p, r);
+                let mut row = vec![0.0; m];
+                for q in 0..g.len() {
+                    b.back(q, &mut row);
+                    for l in 0..m {
+                        x[l][g.start + q] = row[l];
+                    }
+                }
+            }
+            for (l, [a, b, c, d]) in lines.iter().enumerate() {
+                let starts: Vec<usize> = (0..p).map(|r| share(n, p, r).start).collect();
+                let mut xp = vec![0.0; n];
+                tridiag::partitioned_solve(a, b, c, d, &starts, &mut xp).unwrap();
+                assert_eq!(x[l], xp, "n {n} p {p} line {l}");
+            }
+        }
+        let mut b = Batch::default();
+        assert!(b.forward(0, 1, 0, 3, |_, _, _, _, _| {}).is_err());
+        assert!(b.forward(0, 1, 2, 1, |_, a, bb, c, d| (a[0], bb[0], c[0], d[0]) = (0.0, 0.0, 0.0, 1.0)).is_err(), "zero pivot");
     }
 
     #[test]

@@ -161,7 +161,8 @@ impl Stage for DamageStage {
 
 /// Heat conduction on the grid (implicit ADI) with the energy exchange to the particles.
 pub struct ThermalStage {
-    cond: crate::thermal::adi::Conduction,
+    /// The serial solver, or under mpirun the one distributed over z slabs.
+    cond: crate::parallel::conduction::Conductor,
     /// Thermal properties per material: the particles get ρV ∫Cp dT over the cell's
     /// temperature change, the heat content the conduction conserves, so no energy is lost
     /// between grid and particles (a tabulated caloric curve would differ by its
@@ -178,7 +179,7 @@ impl ThermalStage {
             ThermalBoundary::Convective { h, ambient } => BoundaryCondition::Convective { h: *h, t_inf: *ambient },
             ThermalBoundary::Radiative { emissivity, ambient } => BoundaryCondition::Radiative { emissivity: *emissivity, t_inf: *ambient },
         };
-        let cond = crate::thermal::adi::Conduction::new(&s.target.domain.grid(), ThermalParams::uniform(bc))?;
+        let cond = crate::parallel::conduction::Conductor::new(&*crate::parallel::world(), &s.target.domain.grid(), ThermalParams::uniform(bc))?;
         Ok(ThermalStage { cond, props: crate::thermal::ThermalProps::all(&s.target.materials)? })
     }
 
@@ -289,7 +290,7 @@ mod thermal_stage_tests {
     fn stage(st: &State) -> ThermalStage {
         let mut p = ThermalParams::uniform(BoundaryCondition::Insulated);
         p.picard_tol = 1e-9;
-        ThermalStage { cond: Conduction::new(&st.grid, p).unwrap(), props: crate::thermal::ThermalProps::all(&st.materials).unwrap() }
+        ThermalStage { cond: Conduction::new(&st.grid, p).unwrap().into(), props: crate::thermal::ThermalProps::all(&st.materials).unwrap() }
     }
 
     fn energy(st: &State) -> f64 {

@@ -63,6 +63,9 @@ use crate::simd::{avx2_dispatch, use_avx2};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Entry points of the slab-distributed conduction (`parallel::conduction`).
+pub(crate) mod slab;
+
 /// Stefan–Boltzmann constant (W/m²/K⁴), CODATA 2018 (exact).
 pub const STEFAN_BOLTZMANN: f64 = 5.670374419e-8;
 
