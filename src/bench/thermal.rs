@@ -17,7 +17,7 @@ use std::time::Instant;
 /// CLOCK_PROCESS_CPUTIME_ID (ns resolution) on 64-bit Linux, else /proc/self/stat (10 ms
 /// ticks); None elsewhere. On a shared machine the wall time overstates the work: the
 /// bench reports both.
-fn process_cpu_seconds() -> Option<f64> {
+pub(crate) fn process_cpu_seconds() -> Option<f64> {
     #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
     {
         #[repr(C)]

@@ -10,6 +10,7 @@
 //! - the distributed partitioned tridiagonal sweep (METHOD.md §5) against a direct solve
 //!   (Thomas) and against the serial partitioned sweep on the same blocks (bit for bit),
 //!   for a random diagonally dominant line and an implicit conduction line.
+//! - the conduction distributed over z slabs against the serial solver.
 
 use fpic::parallel::{self, share, Comm};
 use fpic::thermal::tridiag;
@@ -131,13 +132,61 @@ fn sweeps(comm: &dyn Comm) -> bool {
     all_ok
 }
 
+/// The slab-distributed conduction (`parallel::conduction`) against the serial solver run
+/// on each rank: a graphite plate with a hot spot in vacuum (body surfaces along z cross
+/// the slab faces), radiating, 3 Picard steps: every rank's field equal to rank 0's and
+/// within 1e-12 of the peak temperature of the serial one, the same passes.
+fn slab_conduction(comm: &dyn Comm) -> bool {
+    use fpic::parallel::conduction::SlabConduction;
+    use fpic::thermal::adi::{BoundaryCondition, Conduction, ThermalParams};
+    use fpic::thermal::VACUUM;
+    let g = fpic::grid::Grid::new([0.0; 3], [0.5e-3; 3], [16, 12, 13.max(comm.size())]);
+    let mats = vec![fpic::material::library::graphite()];
+    let (mut t, mut rho, mut mat) = (vec![300.0; g.cells()], vec![1.0; g.cells()], vec![VACUUM; g.cells()]);
+    for c in 0..g.cells() {
+        let [i, j, k] = g.ijk(c);
+        if i >= 2 && i < 14 && j >= 1 && j < 11 && k >= 1 && (k < 11 || i < 8) {
+            mat[c] = 0;
+            rho[c] = 1830.0;
+            let r2 = (i as f64 - 5.0).powi(2) + (j as f64 - 6.0).powi(2) + (k as f64 - 5.0).powi(2);
+            t[c] = 300.0 + 1500.0 * (-r2 / 6.0).exp();
+        }
+    }
+    let p = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+    let (mut one, mut ts) = (t.clone(), t);
+    let (mut serial, mut slabs) = (Conduction::new(&g, p.clone()), SlabConduction::new(comm, &g, p));
+    let (mut err, mut same, mut passes, mut ok) = (0.0f64, true, vec![], true);
+    let mut traffic = None;
+    for dt in [0.02, 0.05, 0.05] {
+        let (Ok(c), Ok(s)) = (serial.as_mut(), slabs.as_mut()) else {
+            ok = false;
+            break;
+        };
+        match (c.step(&mut one, &rho, &mat, &mats, dt), s.step_replicated(comm, &mut ts, &rho, &mat, &mats, dt)) {
+            (Ok(a), Ok(b)) => {
+                ok &= a.iterations == b.iterations;
+                passes.push(b.iterations);
+            }
+            _ => ok = false,
+        }
+        let tmax = one.iter().cloned().fold(0.0, f64::max);
+        err = err.max(one.iter().zip(&ts).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / tmax);
+        let bytes: Vec<u8> = ts.iter().flat_map(|v| v.to_le_bytes()).collect();
+        same &= comm.all_gather_bytes(&bytes).iter().all(|b| *b == bytes);
+        traffic = slabs.as_ref().ok().map(|s| s.traffic);
+    }
+    let t = traffic.unwrap_or_default();
+    let ok = ok && same && err <= 1e-12;
+    report(comm, "slab_conduction", ok, serde_json::json!({ "cells": g.n, "max_error_vs_serial_relative": err, "ranks_identical": same, "passes": passes, "last_step_halo_bytes": t.halo_bytes, "last_step_gather_bytes": t.gather_bytes, "last_step_collectives": t.collectives }))
+}
+
 fn main() {
     let guard = parallel::start();
     let comm = parallel::world();
     if guard.is_none() && comm.is_root() {
         eprintln!("fpic-mpi-check: not started by mpirun; checking one rank");
     }
-    let ok = reductions(&*comm) & halo_primitives(&*comm) & sweeps(&*comm);
+    let ok = reductions(&*comm) & halo_primitives(&*comm) & sweeps(&*comm) & slab_conduction(&*comm);
     parallel::set_world(std::rc::Rc::new(parallel::Serial));
     drop(guard);
     std::process::exit(if ok { 0 } else { 1 });

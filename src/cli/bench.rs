@@ -25,8 +25,25 @@ pub struct BenchArgs {
 }
 
 pub fn main(a: BenchArgs) -> i32 {
+    if crate::parallel::world().size() > 1 && a.which == "thermal" {
+        // under mpirun: the conduction step on z slabs (strong scaling)
+        return match crate::bench::thermal_ranks::run(a.threads.unwrap_or(1)) {
+            Ok(rows) => {
+                if crate::parallel::world().is_root() {
+                    for r in rows {
+                        println!("{}", serde_json::to_string(&r).unwrap_or_default());
+                    }
+                }
+                0
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                1
+            }
+        };
+    }
     if crate::parallel::world().size() > 1 {
-        // under mpirun: the weak-scaling hydro benchmark (the CLI admits only `hydro`)
+        // under mpirun: the weak-scaling hydro benchmark (the CLI admits only `hydro` and `thermal`)
         return match crate::bench::hydro::run_weak(a.cells.unwrap_or(100).max(2 * crate::parallel::slab::HALO_GHOST + 2), a.steps.unwrap_or(10).max(1), a.threads.unwrap_or(1).max(1)) {
             Ok(Some(r)) => {
                 println!("{}", serde_json::to_string(&r).unwrap_or_default());

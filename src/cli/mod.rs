@@ -116,10 +116,10 @@ pub fn main() -> i32 {
     // spreads its cases over the ranks
     let _mpi = crate::parallel::start();
     let comm = crate::parallel::world();
-    let weak_scaling = matches!(&cli.cmd, Cmd::Bench(b) if b.which == "hydro" && !b.strength);
+    let weak_scaling = matches!(&cli.cmd, Cmd::Bench(b) if (b.which == "hydro" && !b.strength) || b.which == "thermal");
     if comm.size() > 1 && !matches!(cli.cmd, Cmd::Run(_) | Cmd::Check(_) | Cmd::Sweep(_)) && !weak_scaling {
         if comm.is_root() {
-            eprintln!("error: only `fpic run`, `fpic check`, `fpic sweep` and `fpic bench hydro` run under mpirun; start the other commands without it");
+            eprintln!("error: only `fpic run`, `fpic check`, `fpic sweep`, `fpic bench hydro` and `fpic bench thermal` run under mpirun; start the other commands without it");
         }
         return EXIT_INPUT;
     }
