@@ -189,7 +189,10 @@ impl SlabConduction {
         let own = self.own.start * pl..self.own.end * pl;
         let mut mine = t[own.clone()].to_vec();
         let info = self.step_own(comm, &mut mine, &rho[own.clone()], &mat[own], materials, dt)?;
-        let bytes: Vec<u8> = mine.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let mut bytes = vec![0u8; 8 * mine.len()];
+        for (b, v) in bytes.chunks_exact_mut(8).zip(&mine) {
+            b.copy_from_slice(&v.to_le_bytes());
+        }
         let all = comm.all_gather_bytes(&bytes);
         self.traffic.gather_bytes += bytes.len();
         self.traffic.collectives += 1;

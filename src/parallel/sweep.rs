@@ -153,7 +153,8 @@ pub struct Batch {
     /// Interior rows (all rows on the last rank, all but the interface row elsewhere).
     ni: usize,
     cp: Vec<f64>,
-    /// The affine forms x = u + v X_{r−1} + w X_r of the interior rows.
+    /// The affine forms x = u + v X_{r−1} + w X_r of the interior rows (v empty on rank 0,
+    /// w on the last rank: zero there).
     u: Vec<f64>,
     v: Vec<f64>,
     w: Vec<f64>,
@@ -164,6 +165,9 @@ pub struct Batch {
     /// X_{r−1} and X_r per line, after [`Batch::interface`].
     xl: Vec<f64>,
     xr: Vec<f64>,
+    /// m zeros, and the pivots' inverses of one row.
+    zero: Vec<f64>,
+    inv: Vec<f64>,
     mtx: Vec<f64>,
     xs: Vec<f64>,
 }
@@ -178,9 +182,11 @@ impl Batch {
         let last = r + 1 == p;
         let ni = if last { n } else { n - 1 };
         (self.r, self.p, self.n, self.m, self.ni) = (r, p, n, m, ni);
-        for v in [&mut self.cp, &mut self.u, &mut self.v, &mut self.w] {
-            v.resize(ni * m, 0.0);
+        let (has_v, has_w) = (r > 0, !last);
+        for (on, v) in [(true, &mut self.cp), (true, &mut self.u), (has_v, &mut self.v), (has_w, &mut self.w)] {
+            v.resize(if on { ni * m } else { 0 }, 0.0);
         }
+        self.zero.resize(m, 0.0);
         for v in self.row.iter_mut() {
             v.resize(m, 0.0);
         }
@@ -196,28 +202,64 @@ impl Batch {
                 }
                 break;
             }
+            // `tridiag::segment_forward` on the padded block (row q is its row q + pad),
+            // its branches taken per row; v (the coupling to X_{r−1}) is 0 on rank 0 and
+            // w (to X_r) on the last rank, so they are not carried there
             let (done, cur) = self.cp.split_at_mut(q * m);
-            let (cpp, cpc) = (&done[done.len().saturating_sub(m)..], &mut cur[..m]);
+            let cpc = &mut cur[..m];
             let (ud, uc) = self.u.split_at_mut(q * m);
-            let (vd, vc) = self.v.split_at_mut(q * m);
-            let (wd, wc) = self.w.split_at_mut(q * m);
-            let (pu, pv, pw) = (&ud[ud.len().saturating_sub(m)..], &vd[vd.len().saturating_sub(m)..], &wd[wd.len().saturating_sub(m)..]);
-            let (uc, vc, wc) = (&mut uc[..m], &mut vc[..m], &mut wc[..m]);
+            let uc = &mut uc[..m];
             let lastrow = q + 1 == ni;
-            for l in 0..m {
-                // `tridiag::segment_forward` on the padded block (row q is its row q + pad)
-                let ai = if q == 0 { 0.0 } else { ra[l] };
-                let ci = if lastrow { 0.0 } else { rc[l] };
-                let den = if q == 0 { rb[l] } else { rb[l] - ai * cpp[l] };
-                ok &= den != 0.0 && den.is_finite();
-                let inv = 1.0 / den;
-                cpc[l] = ci * inv;
-                let (u0, v0, w0) = if q == 0 { (0.0, 0.0, 0.0) } else { (pu[l], pv[l], pw[l]) };
-                let fv = if q == 0 && r > 0 { -ra[l] } else { 0.0 };
-                let fw = if lastrow && !last { -rc[l] } else { 0.0 };
-                uc[l] = (rd[l] - ai * u0) * inv;
-                vc[l] = (fv - ai * v0) * inv;
-                wc[l] = (fw - ai * w0) * inv;
+            let zero = &self.zero[..m];
+            let ci: &[f64] = if lastrow { zero } else { &rc[..m] };
+            if q == 0 {
+                for l in 0..m {
+                    let den = rb[l];
+                    ok &= (den != 0.0) & den.is_finite();
+                    let inv = 1.0 / den;
+                    cpc[l] = ci[l] * inv;
+                    uc[l] = rd[l] * inv;
+                }
+                if has_v {
+                    for l in 0..m {
+                        self.v[l] = -ra[l] * (1.0 / rb[l]);
+                    }
+                }
+                if has_w {
+                    for l in 0..m {
+                        self.w[l] = if lastrow { -rc[l] * (1.0 / rb[l]) } else { 0.0 * (1.0 / rb[l]) };
+                    }
+                }
+            } else {
+                let (cpp, pu) = (&done[(q - 1) * m..], &ud[(q - 1) * m..]);
+                let mut inv = std::mem::take(&mut self.inv);
+                inv.resize(m, 0.0);
+                for l in 0..m {
+                    let ai = ra[l];
+                    let den = rb[l] - ai * cpp[l];
+                    ok &= (den != 0.0) & den.is_finite();
+                    let iv = 1.0 / den;
+                    inv[l] = iv;
+                    cpc[l] = ci[l] * iv;
+                    uc[l] = (rd[l] - ai * pu[l]) * iv;
+                }
+                for (on, x) in [(has_v, &mut self.v), (has_w, &mut self.w)] {
+                    if on {
+                        let (xd, xc) = x.split_at_mut(q * m);
+                        let (px, xc) = (&xd[(q - 1) * m..], &mut xc[..m]);
+                        for l in 0..m {
+                            xc[l] = (0.0 - ra[l] * px[l]) * inv[l];
+                        }
+                    }
+                }
+                if has_w && lastrow {
+                    let (wd, wc) = self.w.split_at_mut(q * m);
+                    let (pw, wc) = (&wd[(q - 1) * m..], &mut wc[..m]);
+                    for l in 0..m {
+                        wc[l] = (-rc[l] - ra[l] * pw[l]) * inv[l];
+                    }
+                }
+                self.inv = inv;
             }
         }
         if !ok {
@@ -225,7 +267,10 @@ impl Batch {
         }
         for q in (0..ni.saturating_sub(1)).rev() {
             let c = &self.cp[q * m..(q + 1) * m];
-            for x in [&mut self.u, &mut self.v, &mut self.w] {
+            for (on, x) in [(true, &mut self.u), (has_v, &mut self.v), (has_w, &mut self.w)] {
+                if !on {
+                    continue;
+                }
                 let (cur, next) = x[q * m..(q + 2) * m].split_at_mut(m);
                 for l in 0..m {
                     cur[l] -= c[l] * next[l];
@@ -236,7 +281,8 @@ impl Batch {
             for l in 0..m {
                 let s = &mut self.summary[LANE_SUMMARY * l..LANE_SUMMARY * (l + 1)];
                 let (f, e) = (l, (ni - 1) * m + l);
-                s[4..10].copy_from_slice(&[self.u[f], self.v[f], self.w[f], self.u[e], self.v[e], self.w[e]]);
+                let (v, w) = (|i: usize| if has_v { self.v[i] } else { 0.0 }, |i: usize| if has_w { self.w[i] } else { 0.0 });
+                s[4..10].copy_from_slice(&[self.u[f], v(f), w(f), self.u[e], v(e), w(e)]);
             }
         }
         Ok(())
@@ -351,14 +397,20 @@ impl Batch {
             x.copy_from_slice(&self.xr[..m]);
             return;
         }
-        let (u, v, w) = (&self.u[q * m..(q + 1) * m], &self.v[q * m..(q + 1) * m], &self.w[q * m..(q + 1) * m]);
-        if self.p == 1 {
-            x.copy_from_slice(u);
-            return;
+        // u + v X_{r−1} + w X_r, the term of a coupling the rank does not have left out
+        let u = &self.u[q * m..(q + 1) * m];
+        x.copy_from_slice(u);
+        if self.r > 0 {
+            let (v, xl) = (&self.v[q * m..(q + 1) * m], &self.xl[..m]);
+            for l in 0..m {
+                x[l] += v[l] * xl[l];
+            }
         }
-        let (xl, xr) = (&self.xl[..m], &self.xr[..m]);
-        for l in 0..m {
-            x[l] = u[l] + v[l] * xl[l] + w[l] * xr[l];
+        if self.r + 1 < self.p {
+            let (w, xr) = (&self.w[q * m..(q + 1) * m], &self.xr[..m]);
+            for l in 0..m {
+                x[l] += w[l] * xr[l];
+            }
         }
     }
 
