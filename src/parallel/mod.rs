@@ -8,8 +8,8 @@
 //! (`dist`: each rank holds its z slab and ghost layers, `slab::Halo::for_run`, runs
 //! deposition, hydro with split/merge and strength, damage and EOS on them; dt,
 //! histories, peaks and criteria are reduced over the ranks; the state is gathered at the
-//! end of each phase). Between pulses (relaxation, thermal) the state is replicated, the
-//! relaxation's hydro advancing on slabs (`slab::DecomposedHydro`). Rank 0 alone writes
+//! end of each phase). Between pulses the state is replicated; the conduction runs on the
+//! z slabs (`conduction`), the relaxation's hydro replicated. Rank 0 alone writes
 //! the outputs. See docs/mpi.md for what is exact and what differs at round-off.
 
 use crate::grid::Grid;
