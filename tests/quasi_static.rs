@@ -215,9 +215,10 @@ fn uniformly_heated_free_body_relaxes_stress_free() {
 }
 
 /// The box with its faces 0.2–0.8 of a cell off the cell faces. FAILS (README, Known
-/// limitations): 8.6e-3 p0 von Mises and 2.0e-3 p0 mean stress in 2848 steps, a
-/// cell-to-cell alternating stress that the node forces hardly see (out-of-balance force
-/// 5e-7 of its peak); ignored until the cause is found.
+/// limitations): 8.6e-3 p0 von Mises and 2.0e-3 p0 mean stress in 2848 steps, largest at
+/// the edges of two partial-cell layers; what is left sits in hourglass modes of the node
+/// planes outside the misaligned faces (out-of-balance force 5e-7 of its peak), which
+/// only the edge particles resist; ignored until the relaxation resolves those modes.
 #[test]
 #[ignore]
 fn misaligned_heated_free_body_relaxes_stress_free() {

@@ -46,6 +46,19 @@
 //! (the force is linear in the displacement error). Or the step cap, reported as not
 //! converged.
 //!
+//! Residual error (nodal form, reported, not a stop criterion): with ω² the last
+//! Rayleigh quotient (`slowest_omega_rad_s`, unbounded by the damping range), the energy
+//! still to be released is estimated as the node kinetic energy plus ½ Σ |F|²/M' / ω²
+//! (the strain energy of the out-of-balance force were it all in a mode of frequency ω;
+//! in the M'-normalised modes it is ½ Σ (φ·F)²/ω_i², so this bounds it from below once ω
+//! is the lowest frequency present), and the stress error as √(2 E M̄ / V), M̄ the
+//! volume-mean P-wave modulus. It does not see stress that the node forces hardly feel:
+//! on the misaligned heated box (README, Known limitations) it gives 153 Pa against a
+//! measured 2.3 kPa rms von Mises residual, the remainder in hourglass modes of the node
+//! planes outside faces that are not on cell faces (u_x ∝ (−1)^(i+j) on the plane; 51 %
+//! of the node kinetic energy at the end on one such plane), resisted only by the edge
+//! particles that are off-centre in two directions, > 100× slower than the fundamental.
+//!
 //! Energy: in the nodal form the particles' total energy Σ m e changes by the stress work
 //! only, and the nodes' kinetic energy Σ ½ M' u² by the kinetic power Σ F·ū, which cancel
 //! within a step; the damped energy reported is the decrease of Σ m e over the relaxation
@@ -105,6 +118,21 @@ pub struct Relaxation {
     /// True if the node velocities were carried (nodal dynamic relaxation).
     #[serde(default)]
     pub nodal: bool,
+    /// Lowest angular frequency the velocity field showed at the end (rad/s): the
+    /// Rayleigh quotient, not bounded by the damping range (nodal form; 0 otherwise).
+    #[serde(default)]
+    pub slowest_omega_rad_s: f64,
+    /// Estimate of the mechanical energy still to be released (J): the node kinetic
+    /// energy plus ½ Σ |F|²/M' / ω², the strain energy of the out-of-balance force if it
+    /// all sat in the slowest mode seen (see the module doc, "Residual error": a lower
+    /// estimate, blind to the near-null hourglass modes).
+    #[serde(default)]
+    pub residual_energy_J: f64,
+    /// Root-mean-square stress error estimate (Pa), √(2 E_res M̄ / V) with M̄ the
+    /// volume-mean P-wave modulus ρ c_L² and V the body volume (of `residual_energy_J`,
+    /// so also a lower estimate).
+    #[serde(default)]
+    pub residual_stress_Pa: f64,
     /// False if the step cap ended it.
     pub converged: bool,
     /// Wall-clock time (s).
@@ -133,6 +161,11 @@ pub struct NodeMomentum {
     /// Σ |F|² of the last step over the nodes with mass, wall-clipped components left
     /// out (N²).
     pub force2: f64,
+    /// Σ |F|²/M' of the last step over the same components (N²/kg = W/s).
+    pub force2_mass: f64,
+    /// Σ_p V_p ρ_p c_L,p² (J) and Σ_p V_p (m³) of the last step: the volume-mean P-wave
+    /// modulus of the residual-stress estimate.
+    pub modulus_volume: [f64; 2],
     /// Σ_n u_n·(F_n − F_n^prev) over the carried velocities u and the forces of this
     /// and the last step (W; 0 on the first step): −Δt times the Rayleigh quotient's
     /// numerator u·K u of the velocity field (`rayleigh_omega2`).
@@ -175,12 +208,28 @@ impl NodeMomentum {
         let off = hydro::corner_offsets(g);
         let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
         let kp = SyncPtr(self.k.as_mut_ptr());
+        let moduli = |i: usize| {
+            let rho = parts.rho[i];
+            let gm = hook.map_or(0.0, |h| h.shear_modulus(parts.material[i], rho, parts.p[i], parts.temperature[i]));
+            rho * parts.c[i] * parts.c[i] + 4.0 / 3.0 * gm.max(0.0)
+        };
+        let mv: Vec<[f64; 2]> = (0..parts.len().div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let mut a = [0.0; 2];
+                for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
+                    let v = parts.volume(i);
+                    a[0] += v * moduli(i);
+                    a[1] += v;
+                }
+                a
+            })
+            .collect();
+        self.modulus_volume = mv.iter().fold([0.0; 2], |s, a| [s[0] + a[0], s[1] + a[1]]);
         hydro::for_each_layer_coloured(g, cell_start, |r| {
             for i in r {
                 let st = hydro::stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
-                let rho = parts.rho[i];
-                let gm = hook.map_or(0.0, |h| h.shear_modulus(parts.material[i], rho, parts.p[i], parts.temperature[i]));
-                let modulus = rho * parts.c[i] * parts.c[i] + 4.0 / 3.0 * gm.max(0.0);
+                let modulus = moduli(i);
                 let g1: [f64; 8] = std::array::from_fn(|k| st.gs[k][0].abs() + st.gs[k][1].abs() + st.gs[k][2].abs());
                 let w = parts.volume(i) * modulus * g1.iter().sum::<f64>();
                 for k in 0..8 {
@@ -251,25 +300,27 @@ impl NodeMomentum {
                 *m = if nd.m > 0.0 { nd.mk } else { 0.0 };
             }
         });
-        let parts: Vec<f64> = n
+        let parts: Vec<(f64, f64)> = n
             .v
             .par_chunks(CHUNK)
             .zip(n.clip.par_chunks(CHUNK))
             .map(|(v, c)| {
-                let mut s = 0.0;
+                let (mut s, mut sm) = (0.0, 0.0);
                 for (nd, &c) in v.iter().zip(c) {
                     if nd.m > 0.0 {
                         for a in 0..3 {
                             if c & (1u8 << a) == 0 {
                                 s += nd.f[a] * nd.f[a];
+                                sm += nd.f[a] * nd.f[a] / nd.mk;
                             }
                         }
                     }
                 }
-                s
+                (s, sm)
             })
             .collect();
-        self.force2 = parts.iter().sum();
+        self.force2 = parts.iter().map(|p| p.0).sum();
+        self.force2_mass = parts.iter().map(|p| p.1).sum();
     }
     /// After `hydro::update_nodes`: keep u^{n+1} for the next step, and zero the kinetic
     /// power a·ū the main step would give the particles (the nodes carry the kinetic
@@ -402,6 +453,7 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
     let (mut force, mut force_peak) = (0.0f64, 0.0f64);
     let force_tol = q.tolerance.sqrt();
     let (mut tau, mut dt_prev) = (q.damping_time, 0.0);
+    let mut w2_seen = 0.0;
     loop {
         ke_peak = ke_peak.max(ke);
         force_peak = force_peak.max(force);
@@ -453,6 +505,7 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
             // adaptive damping: critical for the slowest mode the velocity shows, never
             // heavier than the default
             if let Some(w2) = c.rayleigh_omega2(dt_prev) {
+                w2_seen = w2;
                 tau = (0.5 / w2.sqrt()).clamp(q.damping_time, ADAPTIVE_DAMPING_CAP * q.damping_time);
             }
             out.damping_work_J += c.damp((-dt / tau).exp());
@@ -467,6 +520,15 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
         dt_prev = dt;
     }
     out.final_damping_time_s = tau;
+    if let Some(c) = carried(stages) {
+        out.slowest_omega_rad_s = w2_seen.sqrt();
+        let strain = if w2_seen > 0.0 { 0.5 * c.force2_mass / w2_seen } else { 0.0 };
+        out.residual_energy_J = ke + strain;
+        let [mv, v] = c.modulus_volume;
+        if v > 0.0 {
+            out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / v) / v).sqrt();
+        }
+    }
     out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
     out.final_force_ratio = if force_peak > 0.0 { force / force_peak } else { 0.0 };
     Ok(())
