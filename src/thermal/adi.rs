@@ -42,8 +42,10 @@
 //! k, C and the surface resistance (k of three consecutive planes kept in a rolling
 //! window, so the coefficients need no pass of their own; on a step's first pass also the
 //! input check), the face conductances (harmonic means; the z faces kept for the z sweep),
-//! the right-hand side, the x sweep on the plane transposed into per-thread buffers
-//! (8 × 8 tiles, AVX2 4 × 4 register blocks) and the y sweep in place; (2) per run of 4 y
+//! the right-hand side, per band of 32 rows the x sweep on the band transposed into
+//! per-thread buffers (8 × 8 tiles, AVX2 4 × 4 register blocks; a band's buffers stay in
+//! L2, a whole plane's did not) and the y sweep's forward elimination of those rows, then
+//! the y sweep's back substitution in place; (2) per run of 4 y
 //! rows, in parallel: the z sweep, the new iterate Tⁿ + Δ₃ and its change, and when the
 //! step has a single pass (linear problems, or `max_iterations` = 1) its acceptance
 //! (T and ∫Cp dT stored, the heat-content change summed) in the same loop; Picard steps
@@ -232,11 +234,12 @@ struct Scratch {
     xprev: Vec<f64>,
     /// Per-lane max |new − guess| of the last sweep (m), so that loop vectorises.
     chg: Vec<f64>,
-    /// The plane's x-face conductances, rows contiguous (nx ny).
+    /// One band of rows of the plane pass ([`X_BAND`] rows × nx): the x-face conductances,
+    /// rows contiguous; the x-face conductance, residual, heat capacity and body-surface
+    /// conductance along x transposed (the band's rows of one x position contiguous).
+    /// Plane buffers (nx ny): the y-face conductance and body-surface conductance along y.
+    /// One row (nx) of the residual.
     gxr: Vec<f64>,
-    /// Plane buffers (nx ny): x-face conductance, residual and heat capacity transposed
-    /// (x positions of one line at stride ny, the lines of a position contiguous), y-face conductance, body-surface conductances along x
-    /// (transposed) and y; one row (nx) of the residual.
     gx_t: Vec<f64>,
     r_t: Vec<f64>,
     cap_t: Vec<f64>,
@@ -244,6 +247,10 @@ struct Scratch {
     bx_t: Vec<f64>,
     by: Vec<f64>,
     acc: Vec<f64>,
+    /// The y sweep's forward coefficients (nx ny), the terms of the x sweep's Σ B Δ₁
+    /// (position-major, nx ny).
+    cpy: Vec<f64>,
+    exb: Vec<f64>,
     /// Rolling window of the plane pass: k, the iterate and the surface resistance of
     /// three consecutive planes (plane p in slot p mod 3, nx ny each).
     kr: Vec<f64>,
@@ -282,7 +289,8 @@ fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
 /// the boundary conductance: `bnd` (body surfaces, None: 0) plus `edge_lo` at p = 0 and
 /// `edge_hi` at p = n − 1; r_p = C_p d_p if `MUL`, else d_p. The solution of each position
 /// is handed to `fin` ([`Finish`]), which stores it in `d` and may do more. Returns (Σ B x,
-/// the boundary part of the energy balance; the largest per-lane change `fin` recorded).
+/// the boundary part of the energy balance; the largest per-lane change `fin` recorded);
+/// with `prod` and an in-place `fin`, the terms of Σ B x are stored ([`back_in_place`]).
 ///
 /// Safety: every offset used must be valid for its pointer, and no other thread may touch
 /// the cells of `d` during the call.
@@ -301,8 +309,9 @@ unsafe fn solve_lines<const MUL: bool, F: Finish>(
     d: *mut f64,
     fin: &mut F,
     s: &mut Scratch,
+    prod: Option<(*mut f64, usize)>,
 ) -> (f64, f64) {
-    use std::slice::{from_raw_parts as sl, from_raw_parts_mut as slm};
+    use std::slice::from_raw_parts_mut as slm;
     if n == 0 || m == 0 {
         return (0.0, 0.0);
     }
@@ -316,70 +325,18 @@ unsafe fn solve_lines<const MUL: bool, F: Finish>(
     let (cp, brow, zero) = (&mut s.cp[..n * m], &mut s.brow[..m], &s.zero[..m]);
     let (edge_lo, edge_hi) = (&edge_lo[..m], &edge_hi[..m]);
     for p in 0..n {
-        let glo = if p > 0 { sl(g.add((p - 1) * ps), m) } else { zero };
-        let ghi = if p + 1 < n { sl(g.add(p * ps), m) } else { zero };
-        let cc = sl(cap.add(p * ps), m);
-        let bb: &[f64] = if p == 0 || p + 1 == n || bnd.is_some() {
-            match bnd {
-                Some((b, bs)) => brow.copy_from_slice(sl(b.add(p * bs), m)),
-                None => brow.fill(0.0),
-            }
-            if p == 0 {
-                for l in 0..m {
-                    brow[l] += edge_lo[l];
-                }
-            }
-            if p + 1 == n {
-                for l in 0..m {
-                    brow[l] += edge_hi[l];
-                }
-            }
-            brow
-        } else {
-            zero
-        };
-        let (prev, cur) = cp.split_at_mut(p * m);
-        let cur = &mut cur[..m];
-        let (cprev, dprev) = if p > 0 { (&prev[(p - 1) * m..], sl(d.add((p - 1) * ps), m)) } else { (zero, zero) };
-        let dd = slm(d.add(p * ps), m);
-        forward_row::<MUL>(tdt, glo, ghi, cc, bb, cprev, dprev, cur, dd);
+        forward_pos::<MUL>(p, n, m, ps, tdt, g, cap, bnd, edge_lo, edge_hi, d, cp, brow, zero);
+    }
+    if F::IN_PLACE {
+        return (back_in_place(n, m, ps, d, cp, bnd, edge_lo, edge_hi, prod), 0.0);
     }
     // back substitution, Σ B x, and for the last sweep x := Tⁿ + x with the change
     let xprev = &mut s.xprev[..m];
     let chg = &mut s.chg[..m];
     chg.fill(0.0);
     let mut e = 0.0;
-    // Σ B x over the boundary positions
-    let bsum = |p: usize, x: &[f64], e: &mut f64| {
-        if p == 0 || p + 1 == n || bnd.is_some() {
-            for l in 0..m {
-                let mut b = match bnd {
-                    Some((bp, bs)) => *bp.add(p * bs + l),
-                    None => 0.0,
-                };
-                if p == 0 {
-                    b += edge_lo[l];
-                }
-                if p + 1 == n {
-                    b += edge_hi[l];
-                }
-                *e += b * x[l];
-            }
-        }
-    };
     for p in (0..n).rev() {
         let x = slm(d.add(p * ps), m);
-        if F::IN_PLACE {
-            // the solution of position p + 1 is already in place
-            if p + 1 < n {
-                let (c, xn) = (&cp[p * m..(p + 1) * m], sl(d.add((p + 1) * ps), m));
-                for l in 0..m {
-                    x[l] -= c[l] * xn[l];
-                }
-            }
-            bsum(p, x, &mut e);
-            continue;
-        }
         if p + 1 < n {
             let c = &cp[p * m..(p + 1) * m];
             for l in 0..m {
@@ -388,11 +345,124 @@ unsafe fn solve_lines<const MUL: bool, F: Finish>(
         } else {
             xprev.copy_from_slice(x);
         }
-        bsum(p, xprev, &mut e);
+        if p == 0 || p + 1 == n || bnd.is_some() {
+            for l in 0..m {
+                e += boundary_at(p, n, l, bnd, edge_lo, edge_hi) * xprev[l];
+            }
+        }
         fin.row(p, xprev, x, chg);
     }
     let change = chg.iter().fold(0.0f64, |c, &a| nan_max(c, a));
     (e, change)
+}
+
+/// Position `p` of the forward elimination of [`solve_lines`] (same arguments; `cp` holds
+/// the n × m forward coefficients, `brow` and `zero` m values of scratch and zeros).
+///
+/// Safety: as [`solve_lines`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn forward_pos<const MUL: bool>(
+    p: usize,
+    n: usize,
+    m: usize,
+    ps: usize,
+    tdt: f64,
+    g: *const f64,
+    cap: *const f64,
+    bnd: Option<(*const f64, usize)>,
+    edge_lo: &[f64],
+    edge_hi: &[f64],
+    d: *mut f64,
+    cp: &mut [f64],
+    brow: &mut [f64],
+    zero: &[f64],
+) {
+    use std::slice::{from_raw_parts as sl, from_raw_parts_mut as slm};
+    let (brow, zero) = (&mut brow[..m], &zero[..m]);
+    let glo = if p > 0 { sl(g.add((p - 1) * ps), m) } else { zero };
+    let ghi = if p + 1 < n { sl(g.add(p * ps), m) } else { zero };
+    let cc = sl(cap.add(p * ps), m);
+    let bb: &[f64] = if p == 0 || p + 1 == n || bnd.is_some() {
+        match bnd {
+            Some((b, bs)) => brow.copy_from_slice(sl(b.add(p * bs), m)),
+            None => brow.fill(0.0),
+        }
+        if p == 0 {
+            for l in 0..m {
+                brow[l] += edge_lo[l];
+            }
+        }
+        if p + 1 == n {
+            for l in 0..m {
+                brow[l] += edge_hi[l];
+            }
+        }
+        brow
+    } else {
+        zero
+    };
+    let (prev, cur) = cp.split_at_mut(p * m);
+    let cur = &mut cur[..m];
+    let (cprev, dprev) = if p > 0 { (&prev[(p - 1) * m..], sl(d.add((p - 1) * ps), m)) } else { (zero, zero) };
+    let dd = slm(d.add(p * ps), m);
+    forward_row::<MUL>(tdt, glo, ghi, cc, bb, cprev, dprev, cur, dd);
+}
+
+/// The boundary conductance B of lane `l` at position `p` of [`solve_lines`]'s lines.
+///
+/// Safety: as [`solve_lines`].
+#[inline(always)]
+unsafe fn boundary_at(p: usize, n: usize, l: usize, bnd: Option<(*const f64, usize)>, edge_lo: &[f64], edge_hi: &[f64]) -> f64 {
+    let mut b = match bnd {
+        Some((bp, bs)) => *bp.add(p * bs + l),
+        None => 0.0,
+    };
+    if p == 0 {
+        b += edge_lo[l];
+    }
+    if p + 1 == n {
+        b += edge_hi[l];
+    }
+    b
+}
+
+/// The back substitution of [`solve_lines`] in place (after [`forward_pos`] of every
+/// position): returns Σ B x summed position n − 1 first, lanes in order; with `prod`
+/// (pointer, position stride) each B x is stored there instead (at p stride + l) and 0 is
+/// returned, so that the caller can sum the terms of lanes solved apart in that order.
+///
+/// Safety: as [`solve_lines`], and `prod` valid for every boundary position.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn back_in_place(n: usize, m: usize, ps: usize, d: *mut f64, cp: &[f64], bnd: Option<(*const f64, usize)>, edge_lo: &[f64], edge_hi: &[f64], prod: Option<(*mut f64, usize)>) -> f64 {
+    use std::slice::{from_raw_parts as sl, from_raw_parts_mut as slm};
+    let mut e = 0.0;
+    for p in (0..n).rev() {
+        let x = slm(d.add(p * ps), m);
+        // the solution of position p + 1 is already in place
+        if p + 1 < n {
+            let (c, xn) = (&cp[p * m..(p + 1) * m], sl(d.add((p + 1) * ps), m));
+            for l in 0..m {
+                x[l] -= c[l] * xn[l];
+            }
+        }
+        if p == 0 || p + 1 == n || bnd.is_some() {
+            match prod {
+                Some((q, qs)) => {
+                    for l in 0..m {
+                        *q.add(p * qs + l) = boundary_at(p, n, l, bnd, edge_lo, edge_hi) * x[l];
+                    }
+                }
+                None => {
+                    for l in 0..m {
+                        e += boundary_at(p, n, l, bnd, edge_lo, edge_hi) * x[l];
+                    }
+                }
+            }
+        }
+    }
+    e
 }
 
 /// What the back substitution of [`solve_lines`] does with the solution of each position
@@ -623,25 +693,36 @@ fn plane_pass_impl<const AVX: bool>(
     let [nx, ny, nz] = cx.n;
     let pl = nx * ny;
     let o = kk * pl;
-    for v in [&mut s.gx_t, &mut s.r_t, &mut s.cap_t, &mut s.gy] {
+    let band = nx * X_BAND.min(ny);
+    for v in [&mut s.gx_t, &mut s.r_t, &mut s.cap_t, &mut s.gxr] {
+        grow(v, band);
+    }
+    for v in [&mut s.gy, &mut s.cpy, &mut s.exb] {
         grow(v, pl);
     }
     grow(&mut s.acc, nx);
-    grow(&mut s.gxr, pl);
+    grow(&mut s.brow, nx);
+    if s.zero.len() < nx {
+        s.zero = vec![0.0; nx];
+    }
     if cx.surface {
-        grow(&mut s.bx_t, pl);
+        grow(&mut s.bx_t, band);
         grow(&mut s.by, pl);
     }
     let t = cx.t;
+    let tdt = cx.tdt;
     let [i0, i1, i2] = cx.inv_dx2;
     let (mut lsum, mut ssum) = (0.0, 0.0);
-    for j in 0..ny {
+    let by = if cx.surface { Some((s.by.as_ptr(), nx)) } else { None };
+    for j0 in (0..ny).step_by(X_BAND) {
+    let jb = X_BAND.min(ny - j0);
+    for j in j0..j0 + jb {
         let r = o + nx * j;
         let kc = &kp[nx * j..nx * j + nx];
         let tc = &t[r..r + nx];
         let acc = &mut s.acc[..nx];
-        // x faces (stored transposed) and fluxes
-        let gxr = &mut s.gxr[r - o..r - o + nx];
+        // x faces (band rows) and fluxes
+        let gxr = &mut s.gxr[nx * (j - j0)..nx * (j - j0) + nx];
         for i in 0..nx - 1 {
             let g = harmonic_g(kc[i], kc[i + 1], i0);
             gxr[i] = g;
@@ -766,7 +847,7 @@ fn plane_pass_impl<const AVX: bool>(
                     acc[i] += b * (cx.samb - tc[i]);
                     lsum += b * (tc[i] - cx.samb);
                 }
-                s.bx_t[i * ny + j] = bx;
+                s.bx_t[i * jb + (j - j0)] = bx;
                 s.by[j * nx + i] = by;
             }
         }
@@ -791,23 +872,39 @@ fn plane_pass_impl<const AVX: bool>(
             wr[i] = if vac { 0.0 } else { cx.dt * (acc[i] + src) };
         }
     }
-    transpose_plane::<AVX>(&s.gxr[..pl], &mut s.gx_t[..pl], nx, ny);
-    transpose_plane::<AVX>(w, &mut s.r_t[..pl], nx, ny);
-    transpose_plane::<AVX>(&capp[..pl], &mut s.cap_t[..pl], nx, ny);
-    let tdt = cx.tdt;
-    let ex;
-    let ey;
-    // SAFETY: all offsets are inside the plane buffers (n positions × m lanes each), and
-    // `w` is this task's own plane.
+    // the x sweep of the band's rows (lines interleaved: the band's rows of one x
+    // position contiguous), Δ₁ back into `w`, then the y sweep's forward elimination of
+    // the band's rows (its lines are rows already)
+    let bw = nx * jb;
+    let rows = nx * j0..nx * j0 + bw;
+    transpose_plane::<AVX>(&s.gxr[..bw], &mut s.gx_t[..bw], nx, jb);
+    transpose_plane::<AVX>(&w[rows.clone()], &mut s.r_t[..bw], nx, jb);
+    transpose_plane::<AVX>(&capp[rows.clone()], &mut s.cap_t[..bw], nx, jb);
+    // SAFETY: all offsets are inside the band buffers (nx positions × jb lanes), the
+    // plane buffers (ny positions × nx lanes) and `w`, this task's own plane.
     unsafe {
-        let bx = if cx.surface { Some((s.bx_t.as_ptr(), ny)) } else { None };
+        let bx = if cx.surface { Some((s.bx_t.as_ptr(), jb)) } else { None };
         let (gx_t, cap_t, r_t) = (s.gx_t.as_ptr(), s.cap_t.as_ptr(), s.r_t.as_mut_ptr());
-        ex = solve_lines::<false, _>(nx, ny, ny, tdt, gx_t, cap_t, bx, &fl[0], &fl[1], r_t, &mut Store, s).0;
-        transpose_plane::<AVX>(&s.r_t[..pl], w, ny, nx);
-        let by = if cx.surface { Some((s.by.as_ptr(), nx)) } else { None };
-        let gy = s.gy.as_ptr();
-        ey = solve_lines::<true, _>(ny, nx, nx, tdt, gy, capp.as_ptr(), by, &fl[2], &fl[3], w.as_mut_ptr(), &mut Store, s).0;
+        let prod = Some((s.exb.as_mut_ptr().add(j0), ny));
+        solve_lines::<false, _>(nx, jb, jb, tdt, gx_t, cap_t, bx, &fl[0][j0..], &fl[1][j0..], r_t, &mut Store, s, prod);
+        transpose_plane::<AVX>(&s.r_t[..bw], &mut w[rows], jb, nx);
+        for j in j0..j0 + jb {
+            forward_pos::<true>(j, ny, nx, nx, tdt, s.gy.as_ptr(), capp.as_ptr(), by, &fl[2], &fl[3], w.as_mut_ptr(), &mut s.cpy[..pl], &mut s.brow[..nx], &s.zero[..nx]);
+        }
     }
+    }
+    // Σ B Δ₁ of the x sweep in the order of one sweep over the whole plane (position
+    // nx − 1 first, the lines in order), so the bits do not depend on the band size
+    let mut ex = 0.0;
+    for p in (0..nx).rev() {
+        if p == 0 || p + 1 == nx || cx.surface {
+            for &v in &s.exb[p * ny..(p + 1) * ny] {
+                ex += v;
+            }
+        }
+    }
+    // SAFETY: as above
+    let ey = unsafe { back_in_place(ny, nx, nx, w.as_mut_ptr(), &s.cpy[..pl], by, &fl[2], &fl[3], None) };
     [lsum, ssum, ex, ey]
 }
 
@@ -1233,7 +1330,7 @@ unsafe fn z_row_impl<const AVX: bool>(cx: &ZCtx, j: usize, nr: usize, s: &mut Sc
     hil[..m].fill(0.0);
     let mut fin = ZFinish { cx, o, m, pl, glane: &mut glane[..m], dh: &mut dhl[..m], lo: &mut lol[..m], hi: &mut hil[..m], avx2: AVX };
     let fg = cx.face_g;
-    let (e, change) = solve_lines::<true, _>(nz, m, pl, cx.tdt, cx.gz[o..].as_ptr(), cx.cap[o..].as_ptr(), bnd, &fg[4][o..], &fg[5][o..], cx.w.0.add(o), &mut fin, s);
+    let (e, change) = solve_lines::<true, _>(nz, m, pl, cx.tdt, cx.gz[o..].as_ptr(), cx.cap[o..].as_ptr(), bnd, &fg[4][o..], &fg[5][o..], cx.w.0.add(o), &mut fin, s, None);
     let dh = dhl[..m].iter().sum();
     let lo = lol[..m].iter().fold(f64::INFINITY, |a, &v| a.min(v));
     let hi = hil[..m].iter().fold(0.0f64, |a, &v| a.max(v));
@@ -1545,6 +1642,10 @@ pub struct Conduction {
 
 /// Grids below this many cells run on one thread.
 const SMALL_GRID: usize = 1 << 15;
+
+/// Rows per band of the plane pass's x sweep: the band's buffers (a few × 32 KB at
+/// nx = 128) stay in L2, and 32 interleaved lines keep the recurrence's divisions busy.
+const X_BAND: usize = 32;
 
 /// Consecutive z planes per task of the plane pass (the two neighbour planes of a run get
 /// k computed twice).
