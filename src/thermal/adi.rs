@@ -1410,11 +1410,17 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
         _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
         let dh = _mm256_sub_pd(cu.integral4(b), cu.integral4(a));
         _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(_mm256_loadu_pd(r.as_ptr().add(c)), _mm256_div_pd(dh, d)));
-    }
-    for c in 0..n4 {
-        let d = t1[c] - t0[c];
-        if !(d.abs() > 1e-9 * (1.0 + t0[c].abs())) {
-            cap[c] = r[c] * cu.at(t0[c] + 0.5 * d);
+        // the tiny changes (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test, fixed here
+        let abs = |v| _mm256_andnot_pd(_mm256_set1_pd(-0.0), v);
+        let lim = _mm256_mul_pd(_mm256_set1_pd(1e-9), _mm256_add_pd(_mm256_set1_pd(1.0), abs(a)));
+        let big = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), lim));
+        if big != 0b1111 {
+            for l in 0..4 {
+                if big & (1 << l) == 0 {
+                    let c = c + l;
+                    cap[c] = r[c] * cu.at(t0[c] + 0.5 * (t1[c] - t0[c]));
+                }
+            }
         }
     }
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
