@@ -91,13 +91,13 @@ impl Distributed {
     pub fn scatter(&mut self, st: &mut State, whole_cs: &[u32]) {
         let g = &st.grid;
         let sl = self.halo.slab;
-        let (lo, hi, end) = (sl.lo as usize, sl.hi as usize, sl.ghi as usize);
+        let (lo, hi, end, glo) = (sl.lo as usize, sl.hi as usize, sl.ghi as usize, sl.glo as usize);
         let start = lo - lo.min(HALO_GHOST);
         let mut local = Particles::default();
         if whole_cs.len() == g.cells() + 1 {
             copy_runs(&st.particles, &runs(g, whole_cs, 2, start..end), &mut local);
-            let cs = local_cell_start(g, whole_cs, 2, start..end, 0..end);
-            self.own = Own::Range(cs[lo * self.layer] as usize..cs[hi * self.layer] as usize);
+            let cs = local_cell_start(g, whole_cs, 2, start..end, glo..end);
+            self.own = Own::Range(cs[(lo - glo) * self.layer] as usize..cs[(hi - glo) * self.layer] as usize);
             self.hydro.set_cache(cs);
         } else {
             let p = &st.particles;
@@ -201,17 +201,48 @@ impl Distributed {
     }
 
     /// Every rank's own particles in rank order (the one-rank order) on every rank, and
-    /// the whole grid's per-cell ranges (the cache of the replicated hydro).
-    pub fn gather(&self, p: &Particles) -> Result<(Particles, Vec<u32>), String> {
+    /// the whole grid's per-cell ranges (the cache of the replicated hydro). Streamed: the
+    /// ranks broadcast their own particles in turn and each message is decoded into the
+    /// whole store and dropped, so a rank holds the whole store and one rank's message at
+    /// once. `release`: the rank's store `p` is emptied after packing (the end of a
+    /// phase), else kept (a checkpoint).
+    pub fn gather(&self, p: &mut Particles, release: bool) -> Result<(Particles, Vec<u32>), String> {
         let cs = self.hydro.cell_start();
         if cs.len() != self.lg.cells() + 1 {
             return Err("distributed state: gathered before its first step".into());
         }
         let sl = self.halo.slab;
-        let mine = self.halo.pack(&self.lg, p, cs, sl.lo as usize..sl.hi as usize);
-        let all = self.comm.all_gather_bytes(&mine);
-        let msgs: Vec<(Vec<u8>, usize)> = all.into_iter().zip(self.halo.slabs()).map(|(b, s)| (b, (s.hi - s.lo) as usize * self.layer)).collect();
-        self.halo.unpack_all(p, &msgs)
+        let mut mine = self.halo.pack(&self.lg, p, cs, (sl.lo - sl.glo) as usize..(sl.hi - sl.glo) as usize);
+        let like = p.clone_shape();
+        if release {
+            *p = p.clone_shape();
+        }
+        let own = self.halo.own(&self.lg, cs).len();
+        let counts: Vec<usize> = self.comm.all_gather_f64(&[own as f64]).iter().map(|v| v.first().map_or(0, |&x| x as usize)).collect();
+        let total: usize = counts.iter().sum();
+        let mut whole = Halo::store_of(&like, total);
+        let nf = self.halo.message_fields(&like);
+        let mut wcs = Vec::with_capacity(self.layer * self.halo.slabs().last().map_or(0, |s| s.hi as usize) + 1);
+        let mut at = 0usize;
+        let me = self.comm.rank();
+        for (r, s) in self.halo.slabs().iter().enumerate() {
+            let cells = (s.hi - s.lo) as usize * self.layer;
+            let mut msg = if r == me { std::mem::take(&mut mine) } else { Vec::new() };
+            self.comm.broadcast_bytes(r, &mut msg);
+            let n = super::slab::message_particles(&msg, cells, nf, like.damage.is_some())?;
+            if n != counts[r] || at + n > total {
+                return Err(format!("distributed state: rank {r} sent {n} particles, announced {}", counts[r]));
+            }
+            self.halo.decode_into(&msg, cells, &mut whole, at..at + n);
+            let mut c = at as u32;
+            for k in super::slab::counts(&msg, cells) {
+                wcs.push(c);
+                c += k;
+            }
+            at += n;
+        }
+        wcs.push(at as u32);
+        Ok((whole, wcs))
     }
 
     /// Every rank's tracker folded in rank order (each observed its store: own particles
@@ -269,6 +300,31 @@ impl Distributed {
     /// Bytes of the rank's particle store (its allocated fields).
     pub fn store_bytes(p: &Particles) -> usize {
         p.mass.capacity() * 8 * (15 + p.strength.as_ref().map_or(0, |_| 7) + p.damage.as_ref().map_or(0, |_| 2)) + p.body.capacity() * 4 + p.damage.as_ref().map_or(0, |d| d.fractured.capacity())
+    }
+}
+
+/// The replicated hydro stage's stand-in while the state is distributed: the phase steps
+/// the rank's slab stage (`Distributed::run_hydro`), and the replicated stage, whose node
+/// arrays and remap scratch span the whole grid, is needed only between pulses (the
+/// relaxation); `fpic run` drops it at the scatter and builds it again at the gather when
+/// a pulse follows.
+pub struct Parked;
+
+impl Stage for Parked {
+    fn name(&self) -> &'static str {
+        "hydro"
+    }
+    fn reads(&self) -> &'static [crate::solver::stage::FieldId] {
+        &[]
+    }
+    fn writes(&self) -> &'static [crate::solver::stage::FieldId] {
+        &[]
+    }
+    fn dt_limit(&self, _state: &State) -> Option<DtLimit> {
+        None
+    }
+    fn run(&mut self, _state: &mut State, _dt: f64) -> Result<(), StageError> {
+        Err(StageError::Fatal("the replicated hydro stage ran while the state is distributed".into()))
     }
 }
 

@@ -512,38 +512,29 @@ impl Halo {
         b
     }
 
-    /// Decode messages of `cells` cells each (as `pack` writes them), in order, into one
-    /// store shaped like `like`, and its per-cell ranges.
-    pub fn unpack_all(&self, like: &Particles, msgs: &[(Vec<u8>, usize)]) -> Result<(Particles, Vec<u32>), String> {
-        let nf = sent_f64(like, self.eos).len();
-        let damage = like.damage.is_some();
-        let mut ns = Vec::with_capacity(msgs.len());
-        for (m, cells) in msgs {
-            ns.push(message_particles(m, *cells, nf, damage)?);
-        }
-        let total: usize = ns.iter().sum();
+    /// Decode a message of `cells` cells (as `pack` writes it, checked by
+    /// `message_particles`) into slots `r` of `p`.
+    pub fn decode_into(&self, b: &[u8], cells: usize, p: &mut Particles, r: Range<usize>) {
+        decode(b, cells, p, r, 0.0, self.eos);
+    }
+
+    /// f64 fields per particle of a message (as `pack` writes them for a store like `p`).
+    pub fn message_fields(&self, p: &Particles) -> usize {
+        sent_f64(p, self.eos).len()
+    }
+
+    /// A store shaped like `like` with `n` particles (every field zero), to decode into.
+    pub fn store_of(like: &Particles, n: usize) -> Particles {
         let mut p = like.clone_shape();
-        p.body.resize(total, 0);
-        p.material.resize(total, 0);
+        p.body.resize(n, 0);
+        p.material.resize(n, 0);
         if let Some(d) = p.damage.as_mut() {
-            d.fractured.resize(total, 0);
+            d.fractured.resize(n, 0);
         }
         for v in f64_fields_mut(&mut p) {
-            v.resize(total, 0.0);
+            v.resize(n, 0.0);
         }
-        let mut cs = Vec::with_capacity(msgs.iter().map(|m| m.1).sum::<usize>() + 1);
-        let mut at = 0usize;
-        for ((m, cells), n) in msgs.iter().zip(ns) {
-            decode(m, *cells, &mut p, at..at + n, 0.0, self.eos);
-            let mut c = at as u32;
-            for k in counts(m, *cells) {
-                cs.push(c);
-                c += k;
-            }
-            at += n;
-        }
-        cs.push(at as u32);
-        Ok((p, cs))
+        p
     }
 
     /// Every rank's slab.
@@ -760,13 +751,13 @@ fn pack_into(b: &mut Vec<u8>, p: &Particles, cs: &[u32], layer: usize, layers: R
 }
 
 /// The per-cell counts of a message of `cells` cells (none when it is empty).
-fn counts(b: &[u8], cells: usize) -> impl Iterator<Item = u32> + '_ {
+pub(super) fn counts(b: &[u8], cells: usize) -> impl Iterator<Item = u32> + '_ {
     b[..(cells * 4).min(b.len())].chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
 }
 
 /// Particles in a message of `cells` cells with `nf` f64 fields; an error when its length
 /// does not match its counts.
-fn message_particles(b: &[u8], cells: usize, nf: usize, damage: bool) -> Result<usize, String> {
+pub(super) fn message_particles(b: &[u8], cells: usize, nf: usize, damage: bool) -> Result<usize, String> {
     if b.is_empty() && cells == 0 {
         return Ok(0);
     }

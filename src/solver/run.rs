@@ -590,6 +590,9 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if let Some(ds) = dist.as_mut().filter(|d| dynamic_pulse && !d.active) {
                 let cache = dynamic.first().map(|h| h.cache()).unwrap_or_default();
                 ds.scatter(&mut st, &cache);
+                if let Some(h) = dynamic.first_mut() {
+                    *h = Box::new(crate::parallel::dist::Parked);
+                }
                 backup = st.particles.clone();
                 melt = Vec::new();
                 refresh_melt(&st, &eos, &mut melt);
@@ -613,7 +616,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 let mut whole = None;
                 let mut ck_book = None;
                 if let Some(ds) = dist.as_ref().filter(|d| d.active) {
-                    let (parts, cs) = ds.gather(&st.particles)?;
+                    let (parts, cs) = ds.gather(&mut st.particles, false)?;
                     caches[0] = cs;
                     whole = Some(State { particles: parts, ..st.clone() });
                     let mut b = book.clone();
@@ -797,12 +800,16 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 }
             }
         }
-        // the distributed state gathered: every rank holds the whole state again
+        // the distributed state gathered: every rank holds the whole state again (the
+        // step's backup and the rank's store freed first), and the replicated hydro stage
+        // is built again when a pulse follows
         if let Some(ds) = dist.as_mut().filter(|d| d.active) {
-            let (parts, cs) = ds.gather(&st.particles)?;
+            backup = crate::particles::Particles::default();
+            let (parts, cs) = ds.gather(&mut st.particles, true)?;
             book.criteria = ds.merged_criteria(&book.criteria, s)?;
             st.particles = parts;
-            if let Some(h) = dynamic.first_mut() {
+            if let Some(h) = dynamic.first_mut().filter(|_| k + 1 < n_pulses) {
+                *h = super::stages::hydro(s, &plan, &eos)?;
                 h.set_cache(cs);
             }
             ds.active = false;
