@@ -31,12 +31,31 @@ pub struct Grid {
     pub n: [usize; 3],
     /// Boundary per axis (both faces of an axis share it).
     pub boundary: [Boundary; 3],
+    /// Index in the whole grid of this grid's first cell along each axis: 0, but for a
+    /// slab of a distributed run (`Grid::slab`), whose `origin` stays the whole grid's so
+    /// that a position's cell coordinate (x − origin)/Δx is the same bits on every rank;
+    /// cell (i, j, k) of the slab is cell (i, j, k) + `first` of the whole grid.
+    #[serde(default)]
+    pub first: [usize; 3],
 }
 
 impl Grid {
     /// A grid with the given corner, cell size and counts, free boundaries.
     pub fn new(origin: [f64; 3], dx: [f64; 3], n: [usize; 3]) -> Self {
-        Grid { origin, dx, n, boundary: [Boundary::Free; 3] }
+        Grid { origin, dx, n, boundary: [Boundary::Free; 3], first: [0; 3] }
+    }
+    /// Cells `lo..hi` along `axis` of the whole grid `g`: the same origin, cell sizes and
+    /// boundaries, `first[axis] = lo` (the slab's faces are its first and last layers').
+    pub fn slab(g: &Grid, axis: usize, lo: usize, hi: usize) -> Grid {
+        let mut s = g.clone();
+        s.first[axis] = g.first[axis] + lo;
+        s.n[axis] = hi - lo;
+        s
+    }
+    /// Lower face along axis `a` (m): the origin but for a slab.
+    #[inline]
+    pub fn lo(&self, a: usize) -> f64 {
+        self.origin[a] + self.first[a] as f64 * self.dx[a]
     }
     /// Number of cells.
     #[inline]
@@ -74,25 +93,25 @@ impl Grid {
     /// Upper corner of the domain (m).
     pub fn max(&self) -> [f64; 3] {
         [
-            self.origin[0] + self.dx[0] * self.n[0] as f64,
-            self.origin[1] + self.dx[1] * self.n[1] as f64,
-            self.origin[2] + self.dx[2] * self.n[2] as f64,
+            self.origin[0] + self.dx[0] * (self.first[0] + self.n[0]) as f64,
+            self.origin[1] + self.dx[1] * (self.first[1] + self.n[1]) as f64,
+            self.origin[2] + self.dx[2] * (self.first[2] + self.n[2]) as f64,
         ]
     }
     /// Centre of cell (i, j, k) (m).
     #[inline]
     pub fn cell_center(&self, i: usize, j: usize, k: usize) -> [f64; 3] {
         [
-            self.origin[0] + (i as f64 + 0.5) * self.dx[0],
-            self.origin[1] + (j as f64 + 0.5) * self.dx[1],
-            self.origin[2] + (k as f64 + 0.5) * self.dx[2],
+            self.origin[0] + ((i + self.first[0]) as f64 + 0.5) * self.dx[0],
+            self.origin[1] + ((j + self.first[1]) as f64 + 0.5) * self.dx[1],
+            self.origin[2] + ((k + self.first[2]) as f64 + 0.5) * self.dx[2],
         ]
     }
     /// Cell containing point `p`, or None outside the domain.
     pub fn cell_of(&self, p: [f64; 3]) -> Option<[usize; 3]> {
         let mut c = [0usize; 3];
         for a in 0..3 {
-            let f = (p[a] - self.origin[a]) / self.dx[a];
+            let f = (p[a] - self.origin[a]) / self.dx[a] - self.first[a] as f64;
             if !(f >= 0.0) || f >= self.n[a] as f64 {
                 return None;
             }

@@ -167,7 +167,8 @@ pub fn stencil_inv(g: &Grid, inv: &[f64; 3], x: [f64; 3]) -> Stencil {
     let mut w = [[0.0; 2]; 3];
     let mut d = [0.0; 3];
     for a in 0..3 {
-        let f = (x[a] - g.origin[a]) * inv[a];
+        // a slab's cell coordinate: the whole grid's minus its first layer (exact)
+        let f = (x[a] - g.origin[a]) * inv[a] - g.first[a] as f64;
         let fl = crate::particles::split_merge::ffloor(f);
         let ci = if fl < 0 { 0 } else { (fl as usize).min(g.n[a] - 1) };
         let xi = (f - ci as f64).clamp(0.0, 1.0);

@@ -335,7 +335,7 @@ fn get_grid(r: &mut Reader) -> Result<Grid, String> {
             x => return Err(format!("unknown boundary code {x}")),
         };
     }
-    Ok(Grid { origin: [f[0], f[1], f[2]], dx: [f[3], f[4], f[5]], n, boundary })
+    Ok(Grid { origin: [f[0], f[1], f[2]], dx: [f[3], f[4], f[5]], n, boundary, first: [0; 3] })
 }
 
 fn put_particles(w: &mut Writer, p: &Particles) {

@@ -433,6 +433,7 @@ fn read_all(file: &hdf5::File) -> H<Results> {
         dx: arr3(g.attr("spacing")?.read_raw::<f64>()?, "grid spacing")?,
         n: [n[0] as usize, n[1] as usize, n[2] as usize],
         boundary: [boundary_from(&b[0])?, boundary_from(&b[1])?, boundary_from(&b[2])?],
+        first: [0; 3],
     };
     let material_names = rds_strs(&g, "material_names")?;
 

@@ -50,7 +50,8 @@ enum Own {
 pub struct Distributed {
     comm: Rc<dyn Comm>,
     halo: Halo,
-    /// The rank's grid: the whole grid's origin, z cells 0..end of the upper ghosts.
+    /// The rank's grid: its slab's layers `glo..ghi` (own and ghost) in the whole grid's
+    /// coordinates (`Slab::grid_in_place`).
     lg: Grid,
     hydro: HydroStage,
     own: Own,
@@ -80,7 +81,7 @@ impl Distributed {
             return Ok(None);
         }
         let halo = Halo::for_run(grid, comm.size(), comm.rank(), HALO_GHOST)?;
-        let lg = halo.slab.grid_from_origin(grid);
+        let lg = halo.slab.grid_in_place(grid);
         let hydro = make(&lg)?;
         Ok(Some(Distributed { comm, halo, lg, hydro, own: Own::Mask(vec![]), layer: grid.n[0] * grid.n[1], active: false }))
     }

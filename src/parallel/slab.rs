@@ -104,6 +104,14 @@ impl Slab {
         l.n[self.axis] = self.ghi as usize;
         l
     }
+    /// The grid of the slab's cells `glo..ghi` in the whole grid's coordinates
+    /// (`Grid::slab`: the whole grid's origin, the index of its first layer `glo`;
+    /// non-periodic axis): a particle's cell coordinate (x − origin)/Δx, its stencil
+    /// weights and the cell faces are the bits of the whole grid, and the arrays span the
+    /// slab only.
+    pub fn grid_in_place(&self, g: &Grid) -> Grid {
+        Grid::slab(g, self.axis, self.glo as usize, self.ghi as usize)
+    }
     /// Own cells in local indices along the axis.
     fn own_local(&self) -> Range<usize> {
         (self.lo - self.glo) as usize..(self.hi - self.glo) as usize
@@ -487,19 +495,15 @@ impl Halo {
         Ok(Halo { slab: slabs[rank], lower, upper, slabs, ghost, length: grid.dx[2] * grid.n[2] as f64, sent: 0, received: 0, pack_s: 0.0, wait_s: 0.0, unpack_s: 0.0, bufs: Default::default(), eos: false })
     }
 
-    /// The halo of a run's distributed state (`parallel::dist`, non-periodic z): every
-    /// slab's grid starts at the whole grid's origin (`Slab::grid_from_origin`, cells
-    /// below the lower ghosts empty), so the stencil weights are the bits of one rank, and
-    /// the messages carry pressure, sound speed and temperature as well.
+    /// The halo of a run's distributed state (`parallel::dist`, non-periodic z): each
+    /// rank's grid is its slab's layers in the whole grid's coordinates
+    /// (`Slab::grid_in_place`), and the messages carry pressure, sound speed and
+    /// temperature as well.
     pub fn for_run(grid: &Grid, ranks: usize, rank: usize, ghost: usize) -> Result<Halo, String> {
         if grid.boundary[2] == Boundary::Periodic {
             return Err("z is periodic".into());
         }
         let mut h = Halo::new(grid, ranks, rank, ghost)?;
-        for s in h.slabs.iter_mut() {
-            s.glo = 0;
-        }
-        h.slab = h.slabs[rank];
         h.eos = true;
         Ok(h)
     }

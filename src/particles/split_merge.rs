@@ -223,7 +223,7 @@ pub fn apply_permutation(p: &mut Particles, perm: &[u32], s: &mut RemapScratch) 
 #[inline]
 pub fn cell_index(g: &Grid, x: f64, y: f64, z: f64) -> usize {
     let c = |v: f64, a: usize| -> usize {
-        let f = ((v - g.origin[a]) / g.dx[a]).floor();
+        let f = ((v - g.origin[a]) / g.dx[a]).floor() - g.first[a] as f64;
         if f < 0.0 {
             0
         } else {
@@ -243,7 +243,7 @@ pub fn remap(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch) -> RemapSt
     // walls: keep the box inside
     for a in 0..3 {
         if g.boundary[a] == Boundary::Wall {
-            let (lo, hi) = (g.origin[a], len[a]);
+            let (lo, hi) = (g.lo(a), len[a]);
             for i in 0..p.len() {
                 let h = p.h[a][i].min(hi - lo);
                 p.h[a][i] = h;
@@ -274,7 +274,7 @@ pub fn remap(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch) -> RemapSt
     // periodic wrap and removal outside
     for i in 0..p.len() {
         for a in 0..3 {
-            let (lo, hi) = (g.origin[a], len[a]);
+            let (lo, hi) = (g.lo(a), len[a]);
             let x = p.x[a][i];
             if x < lo || x >= hi {
                 match g.boundary[a] {
@@ -343,7 +343,7 @@ pub fn remap(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch) -> RemapSt
             continue;
         }
         let [ci, cj, ck] = g.ijk(c);
-        let lo = [g.origin[0] + ci as f64 * g.dx[0], g.origin[1] + cj as f64 * g.dx[1], g.origin[2] + ck as f64 * g.dx[2]];
+        let lo = [g.origin[0] + (ci + g.first[0]) as f64 * g.dx[0], g.origin[1] + (cj + g.first[1]) as f64 * g.dx[1], g.origin[2] + (ck + g.first[2]) as f64 * g.dx[2]];
         let hi = [lo[0] + g.dx[0], lo[1] + g.dx[1], lo[2] + g.dx[2]];
         for i in s..e {
             if p.mass[i] == 0.0 {
@@ -572,6 +572,12 @@ fn cell_range(lo: f64, hi: f64, o: f64, d: f64, inv: f64) -> (i64, i64) {
     }
 }
 
+/// A `cell_range` of the whole grid in the cells of a grid whose first cell is `first`.
+#[inline(always)]
+fn local(r: (i64, i64), first: usize) -> (i64, i64) {
+    (r.0 - first as i64, r.1 - first as i64)
+}
+
 /// `cell_range(lo, hi, o, d, inv) == (s, s)` decided on the product path alone (the
 /// common case in the remap check, a box inside or filling its own cell s, 0 ≤ s < 1e5):
 /// true when each of its three `floor_div`s lands strictly between the margins of cell s,
@@ -656,7 +662,7 @@ fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], ijk: [usize; 3], acc
                 for q in cell_start[sc] as usize..cell_start[sc + 1] as usize {
                     let hits = (0..3).all(|a| {
                         let (c0, c1) = cell_range(p.x[a][q] - 0.5 * p.h[a][q], p.x[a][q] + 0.5 * p.h[a][q], g.origin[a], g.dx[a], 1.0 / g.dx[a]);
-                        range_hits(c0, c1, ijk[a], g.n[a], per[a])
+                        range_hits(c0, c1, ijk[a] + g.first[a], g.n[a], per[a])
                     });
                     if !hits {
                         continue;
@@ -667,7 +673,7 @@ fn gather_cell(g: &Grid, p: &Particles, cell_start: &[u32], ijk: [usize; 3], acc
                     for a in 0..3 {
                         let lo = p.x[a][q] - 0.5 * p.h[a][q];
                         let hi = p.x[a][q] + 0.5 * p.h[a][q];
-                        cnt[a] = axis_pieces(lo, hi, g.origin[a], g.dx[a], g.n[a], per[a], ijk[a], &mut iv[a]);
+                        cnt[a] = axis_pieces(lo, hi, g.origin[a], g.dx[a], g.n[a], per[a], ijk[a] + g.first[a], &mut iv[a]);
                         if cnt[a] == 0 {
                             ok = false;
                             break;
@@ -757,7 +763,7 @@ pub fn remap_gather(g: &Grid, p: &Particles, cell_start: &mut Vec<u32>, out: &mu
                 for a in 0..3 {
                     let lo = p.x[a][q] - 0.5 * p.h[a][q];
                     let hi = p.x[a][q] + 0.5 * p.h[a][q];
-                    let (c0, c1) = cell_range(lo, hi, g.origin[a], g.dx[a], 1.0 / g.dx[a]);
+                    let (c0, c1) = local(cell_range(lo, hi, g.origin[a], g.dx[a], 1.0 / g.dx[a]), g.first[a]);
                     let sa = s[a] as i64;
                     if c0 < sa - 1 || c1 > sa + 1 {
                         return false;
@@ -820,7 +826,7 @@ pub fn remap_gather(g: &Grid, p: &Particles, cell_start: &mut Vec<u32>, out: &mu
                 let ijk = g.ijk(c);
                 gather_cell(g, p, cell_start, ijk, &mut acc);
                 let ng = acc.len();
-                let cell_lo: [f64; 3] = std::array::from_fn(|a| g.origin[a] + ijk[a] as f64 * g.dx[a]);
+                let cell_lo: [f64; 3] = std::array::from_fn(|a| g.origin[a] + (ijk[a] + g.first[a]) as f64 * g.dx[a]);
                 let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
                 for (gi, a) in acc[..ng].iter().enumerate() {
                     let o = offs_ref[c] as usize + gi;
@@ -954,14 +960,14 @@ fn lost_outside(g: &Grid, p: &Particles, st: &mut RemapStats) {
         for &a in &open {
             let lo = p.x[a][q] - 0.5 * p.h[a][q];
             let hi = p.x[a][q] + 0.5 * p.h[a][q];
-            let (dl, dh) = (g.origin[a], len[a]);
+            let (dl, dh) = (g.lo(a), len[a]);
             if lo < dl - EPS * g.dx[a] || hi > dh + EPS * g.dx[a] {
                 any = true;
                 // pieces are cut at the faces with the same rule as axis_pieces
                 let mut tot = 0.0;
                 for c in 0..g.n[a] {
                     let mut iv = [(0.0, 0.0, 0.0); 3];
-                    let k = axis_pieces(lo, hi, g.origin[a], g.dx[a], g.n[a], false, c, &mut iv);
+                    let k = axis_pieces(lo, hi, g.origin[a], g.dx[a], g.n[a], false, c + g.first[a], &mut iv);
                     for &(x0, x1, _) in &iv[..k] {
                         tot += x1 - x0;
                     }
@@ -986,7 +992,7 @@ pub fn apply_walls(g: &Grid, p: &mut Particles) {
     let len = g.max();
     for a in 0..3 {
         if g.boundary[a] == Boundary::Wall {
-            let (lo, hi) = (g.origin[a], len[a]);
+            let (lo, hi) = (g.lo(a), len[a]);
             for i in 0..p.len() {
                 let h = p.h[a][i].min(hi - lo);
                 p.h[a][i] = h;
@@ -1022,7 +1028,7 @@ pub fn scatter_fits(g: &Grid, p: &Particles, cell_start: &[u32], keep: &dyn Fn(u
             for a in 0..3 {
                 let (mut x, mut h) = (p.x[a][q], p.h[a][q]);
                 if g.boundary[a] == Boundary::Wall {
-                    let (lo, hi) = (g.origin[a], top[a]);
+                    let (lo, hi) = (g.lo(a), top[a]);
                     h = h.min(hi - lo);
                     let l = x - 0.5 * h;
                     if l < lo {
@@ -1033,7 +1039,7 @@ pub fn scatter_fits(g: &Grid, p: &Particles, cell_start: &[u32], keep: &dyn Fn(u
                         x -= r - hi;
                     }
                 }
-                let (c0, c1) = cell_range(x - 0.5 * h, x + 0.5 * h, g.origin[a], g.dx[a], inv[a]);
+                let (c0, c1) = local(cell_range(x - 0.5 * h, x + 0.5 * h, g.origin[a], g.dx[a], inv[a]), g.first[a]);
                 if c0 < s[a] - 1 || c1 > s[a] + 1 {
                     return false;
                 }
@@ -1363,10 +1369,12 @@ fn resize_all(p: &mut Particles, n: usize) {
 /// Intervals of a box on one axis: (dest cell, lo, hi, shift); dest = usize::MAX when
 /// outside a non-periodic domain.
 #[inline]
-fn axis_cuts(lo: f64, hi: f64, o: f64, d: f64, inv: f64, n: usize, periodic: bool, out: &mut [(usize, f64, f64, f64); 3]) -> usize {
+fn axis_cuts(lo: f64, hi: f64, o: f64, d: f64, inv: f64, n: usize, periodic: bool, first: usize, out: &mut [(usize, f64, f64, f64); 3]) -> usize {
     let (c0, c1) = cell_range(lo, hi, o, d, inv);
     let nn = n as i64;
     let map = |c: i64| -> (usize, f64) {
+        // the cut positions from the whole grid's cell c, the destination in the grid's cells
+        let c = c - first as i64;
         if periodic {
             // one period away at most when called from the remap (boxes checked)
             let w = if c < 0 { c + nn } else if c >= nn { c - nn } else { c };
@@ -1500,7 +1508,7 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                     cnt = [1, 1, 1];
                 } else {
                     for a in 0..3 {
-                        cnt[a] = axis_cuts(p.x[a][q] - 0.5 * p.h[a][q], p.x[a][q] + 0.5 * p.h[a][q], g.origin[a], g.dx[a], inv[a], g.n[a], per[a], &mut iv[a]);
+                        cnt[a] = axis_cuts(p.x[a][q] - 0.5 * p.h[a][q], p.x[a][q] + 0.5 * p.h[a][q], g.origin[a], g.dx[a], inv[a], g.n[a], per[a], g.first[a], &mut iv[a]);
                     }
                 }
                 let vq = p.h[0][q] * p.h[1][q] * p.h[2][q];
@@ -1679,7 +1687,7 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &mut LayerSums, f: usize, new_st
             if cell.key == EMPTY {
                 continue;
             }
-            let cell_lo = [g.origin[0] + i as f64 * g.dx[0], g.origin[1] + j as f64 * g.dx[1], g.origin[2] + f as f64 * g.dx[2]];
+            let cell_lo = [g.origin[0] + (i + g.first[0]) as f64 * g.dx[0], g.origin[1] + (j + g.first[1]) as f64 * g.dx[1], g.origin[2] + (f + g.first[2]) as f64 * g.dx[2]];
             let cell_hi: [f64; 3] = std::array::from_fn(|a| cell_lo[a] + g.dx[a]);
             let c = f * layer + lc;
             let o = new_start[c] as usize;
@@ -1754,10 +1762,10 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
                     let mut own = true;
                     for a in 0..3 {
                         let (lo, hi) = (pr.x[a][q] - 0.5 * pr.h[a][q], pr.x[a][q] + 0.5 * pr.h[a][q]);
-                        if inside_cell(lo, hi, g.origin[a], inv[a], s[a]) {
+                        if inside_cell(lo, hi, g.origin[a], inv[a], s[a] + g.first[a] as i64) {
                             continue;
                         }
-                        let (c0, c1) = cell_range(lo, hi, g.origin[a], g.dx[a], inv[a]);
+                        let (c0, c1) = local(cell_range(lo, hi, g.origin[a], g.dx[a], inv[a]), g.first[a]);
                         if c0 < s[a] - 1 || c1 > s[a] + 1 {
                             return false;
                         }
@@ -2000,7 +2008,7 @@ pub fn absorb_slivers(g: &Grid, p: &mut Particles, scratch: &mut RemapScratch, f
                         for a in 0..3 {
                             n[a] = ijk[a] as i64;
                             if p.h[a][i] < 0.5 * g.dx[a] {
-                                let lo = g.origin[a] + ijk[a] as f64 * g.dx[a];
+                                let lo = g.origin[a] + (ijk[a] + g.first[a]) as f64 * g.dx[a];
                                 n[a] += if p.x[a][i] - lo < 0.5 * g.dx[a] { -1 } else { 1 };
                             }
                         }
