@@ -308,8 +308,12 @@ impl Distributed {
 /// the rank's slab stage (`Distributed::run_hydro`), and the replicated stage, whose node
 /// arrays and remap scratch span the whole grid, is needed only between pulses (the
 /// relaxation); `fpic run` drops it at the scatter and builds it again at the gather when
-/// a pulse follows.
-pub struct Parked;
+/// a pulse follows. It keeps the remap ranges it is given (a checkpoint's, the gather's)
+/// for the next scatter.
+#[derive(Default)]
+pub struct Parked {
+    cache: Vec<u32>,
+}
 
 impl Stage for Parked {
     fn name(&self) -> &'static str {
@@ -326,6 +330,12 @@ impl Stage for Parked {
     }
     fn run(&mut self, _state: &mut State, _dt: f64) -> Result<(), StageError> {
         Err(StageError::Fatal("the replicated hydro stage ran while the state is distributed".into()))
+    }
+    fn cache(&self) -> Vec<u32> {
+        self.cache.clone()
+    }
+    fn set_cache(&mut self, cache: Vec<u32>) {
+        self.cache = cache;
     }
 }
 
@@ -355,6 +365,17 @@ fn particle_bytes(strength: bool, damage: bool) -> (usize, usize) {
     (8 * (15 + extra) + 4 + usize::from(damage), 4 + usize::from(damage) + 8 * (15 + extra))
 }
 
+/// Bytes per cell of the deposition's whole-grid arrays on every rank: the cell matter the
+/// rays see (mass, density, material: 18), the J per cell of the step (8), the specific
+/// energy deposited per cell (8) and the cached trace of a whole bunch (18).
+const DEPOSITION_CELL_BYTES: usize = 52;
+
+/// Bytes of a hydro stage's grid-sized arrays on `g`: the node records and clip flags, the
+/// per-cell particle ranges and the remap's spare ones.
+fn grid_bytes(g: &Grid) -> usize {
+    g.nodes() * (std::mem::size_of::<crate::hydro::Node>() + 1) + 8 * (g.cells() + 1)
+}
+
 /// Text for `fpic check --ranks N`: the distributed state of the dynamic phases on
 /// `ranks` ranks — per rank its z layers, its own particles and ghost copies and the
 /// bytes of its particle store, from the initial particles per z layer `layers` — or why
@@ -367,7 +388,7 @@ pub fn describe(grid: &Grid, ranks: usize, layers: &[usize], strength: bool, dam
     let total: usize = layers.iter().sum();
     let mib = |n: usize| n as f64 / 1048576.0;
     let mut s = format!("#   dynamic phase: distributed state (parallel::dist), z slabs with {HALO_GHOST} ghost layers per side; one rank holds {total} particles, {:.2} MiB\n", mib(total * pb));
-    let mut largest = 0;
+    let (mut largest, mut largest_grid) = (0, 0);
     for r in 0..ranks {
         let sl = super::slab::Slab::new(grid, 2, ranks, r, HALO_GHOST);
         let (lo, hi) = (sl.lo as usize, sl.hi as usize);
@@ -376,9 +397,12 @@ pub fn describe(grid: &Grid, ranks: usize, layers: &[usize], strength: bool, dam
         let ghosts: usize = layers[start..lo].iter().sum::<usize>() + layers[hi..end].iter().sum::<usize>();
         let sent: usize = [(r > 0, lo..(lo + HALO_GHOST).min(hi)), (r + 1 < ranks, hi.saturating_sub(HALO_GHOST).max(lo)..hi)].into_iter().filter(|x| x.0).map(|x| layers[x.1].iter().sum::<usize>()).sum();
         largest = largest.max((own + ghosts) * pb);
-        s += &format!("#     rank {r:>4}: own z layers {lo}..{hi}, store {start}..{end}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; halo messages {:.2} MiB out per step\n", mib((own + ghosts) * pb), mib(sent * mb + 4 * grid.n[0] * grid.n[1] * HALO_GHOST * 2));
+        let slab_grid = sl.grid_in_place(grid);
+        let gb = grid_bytes(&slab_grid);
+        largest_grid = largest_grid.max(gb);
+        s += &format!("#     rank {r:>4}: own z layers {lo}..{hi}, store {start}..{end}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; slab grid layers {}..{}, {:.2} MiB of node arrays and cell ranges; halo messages {:.2} MiB out per step\n", mib((own + ghosts) * pb), sl.glo, sl.ghi, mib(gb), mib(sent * mb + 4 * grid.n[0] * grid.n[1] * HALO_GHOST * 2));
     }
-    s += &format!("#     largest rank store {:.2} MiB = {:.0}% of one rank's (particles at the start; the stepper keeps a backup copy of the store, and grid-sized arrays stay whole)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64);
-    s += "#     gathered on every rank at the end of each dynamic phase and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
+    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, slab grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, and the pulse's rays stay whole on every rank)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
+    s += "#     gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
     s
 }

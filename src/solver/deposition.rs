@@ -150,10 +150,11 @@ impl DepositionStage {
         let g = s.target.domain.grid();
         let rays = optics::rays(&spec, self.n_rays, off).unwrap_or_default();
         self.missed_j = 0.0;
+        // in place: the pulse's rays are not held twice
         self.rays = rays
-            .iter()
+            .into_iter()
             .filter_map(|r| {
-                let c = clip(&g, r);
+                let c = clip(&g, &r);
                 if c.is_none() {
                     self.missed_j += r.weight * r.energy_j;
                 }

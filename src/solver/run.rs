@@ -523,6 +523,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     }
     // MPI: the dynamic phases on a distributed state when the grid allows (`parallel::dist`)
     let mut dist = if plan.hydro { super::stages::distributed(s, &plan)? } else { None };
+    // with it the replicated hydro stage (grid-sized arrays) is built only for the
+    // between-pulse relaxation (`parallel::dist::Parked` holds its remap ranges till then)
+    let mut parked = false;
+    if let Some(h) = dynamic.first_mut().filter(|_| dist.is_some()) {
+        *h = Box::new(crate::parallel::dist::Parked::default());
+        parked = true;
+    }
     let mut thermal = if plan.thermal { Some(super::stages::ThermalStage::new(s)?) } else { None };
     let n_pulses = s.beam.as_ref().map(|b| b.pulses.count).unwrap_or(1);
     // between pulses: quasi-static relaxation when there is strength to hold residual stress
@@ -577,26 +584,29 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         }
         book.criteria.set_stress(dynamic_pulse);
         let phase_wall = Instant::now();
-        if let Some(d) = dep.as_mut() {
-            d.start_pulse(s, k, t_pulse);
-        }
         let t_end = if plan.hydro && !dynamic_pulse {
             // the whole bunch in one deposition step, matter at rest
             t_pulse + s.beam.as_ref().map(|b| bunch_window(b).1).unwrap_or(0.0)
         } else {
             t_pulse + end_time
         };
-        while st.time < t_end * (1.0 - 1e-12) {
-            if let Some(ds) = dist.as_mut().filter(|d| dynamic_pulse && !d.active) {
-                let cache = dynamic.first().map(|h| h.cache()).unwrap_or_default();
-                ds.scatter(&mut st, &cache);
-                if let Some(h) = dynamic.first_mut() {
-                    *h = Box::new(crate::parallel::dist::Parked);
-                }
-                backup = st.particles.clone();
-                melt = Vec::new();
-                refresh_melt(&st, &eos, &mut melt);
+        // a distributed phase: the rank keeps its slab (before the pulse's rays are drawn,
+        // so that the whole state and the rays are not held at once)
+        if let Some(ds) = dist.as_mut().filter(|d| dynamic_pulse && !d.active && st.time < t_end * (1.0 - 1e-12)) {
+            let cache = dynamic.first().map(|h| h.cache()).unwrap_or_default();
+            ds.scatter(&mut st, &cache);
+            if let Some(h) = dynamic.first_mut().filter(|_| !parked) {
+                *h = Box::new(crate::parallel::dist::Parked::default());
+                parked = true;
             }
+            backup = st.particles.clone();
+            melt = Vec::new();
+            refresh_melt(&st, &eos, &mut melt);
+        }
+        if let Some(d) = dep.as_mut() {
+            d.start_pulse(s, k, t_pulse);
+        }
+        while st.time < t_end * (1.0 - 1e-12) {
             // checkpoints: when due, and on SIGINT/SIGTERM
             let stop = cancelled();
             let due = match &opts.checkpoint_every {
@@ -811,6 +821,9 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if let Some(h) = dynamic.first_mut().filter(|_| k + 1 < n_pulses) {
                 *h = super::stages::hydro(s, &plan, &eos)?;
                 h.set_cache(cs);
+                parked = false;
+            } else if let Some(h) = dynamic.first_mut() {
+                h.set_cache(cs);
             }
             ds.active = false;
             refresh_melt(&st, &eos, &mut melt);
@@ -832,6 +845,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 let next_dynamic = k + 1 < s.numerics.dynamic_pulses || k + 2 == n_pulses;
                 match &quasi_static {
                     Some(q) if dynamic_pulse || next_dynamic => {
+                        if parked {
+                            // the replicated stage for a relaxation no distributed phase preceded
+                            let cache = dynamic[0].cache();
+                            dynamic[0] = super::stages::hydro(s, &plan, &eos)?;
+                            dynamic[0].set_cache(cache);
+                            parked = false;
+                        }
                         let mut stages: Vec<&mut dyn Stage> = dynamic.iter_mut().map(|b| b.as_mut() as &mut dyn Stage).collect();
                         let r = relax::relax(&mut st, &mut stages, q)?;
                         book.damped_energy += r.damped_energy_J;
