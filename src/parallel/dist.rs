@@ -3,6 +3,9 @@
 //! layers of each neighbour's (`slab::Halo::for_run`), runs the deposition, the whole
 //! hydro step (split/merge, EOS, preliminary and main step with strength), damage and the
 //! EOS refresh on them, and refreshes the ghosts from its neighbours after every step.
+//! The rank's grid spans its slab's layers only (`Slab::grid_in_place`: the hydro's node
+//! arrays, cell ranges and remap scratch scale with the slab), in the whole grid's
+//! coordinates, so its arithmetic is that of one rank.
 //! The ghosts are then exact copies of the neighbours' own particles (every field is
 //! sent), so anything computed per cell on the rank's store is right on its own cells,
 //! and a maximum over its store is a maximum over own particles and copies.

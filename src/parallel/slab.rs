@@ -33,9 +33,16 @@
 //!   state is distributed; each rank holds only its slab and ghosts, runs the whole step
 //!   on them and refreshes the ghost layers from its two neighbours afterwards; particles
 //!   that moved into a neighbour's cells are in its ghost layers and become its own
-//!   (migration after the main step, before the next split/merge). Its slab grid starts
-//!   at the slab: bit-identical to one rank when the slab origins are exact in binary (as
-//!   in `halo_slabs_match_one_rank`), within round-off otherwise.
+//!   (migration after the main step, before the next split/merge). The benchmark's slab
+//!   grid starts at the slab (`Slab::grid`): bit-identical to one rank when the slab
+//!   origins are exact in binary (as in `halo_slabs_match_one_rank`), within round-off
+//!   otherwise. A run's slab grid (`Slab::grid_in_place`) spans the slab's layers only
+//!   but keeps the whole grid's origin and the index of its first layer (`Grid::first`),
+//!   so the kernels compute a cell coordinate as on the whole grid and subtract the
+//!   integer offset (exact): the bits of one rank. With the origin moved to the slab a
+//!   rank and its neighbour round a shared particle's stencil differently, their
+//!   redundant split/merge and sliver decisions can disagree, and `decay` (0.04 cells,
+//!   not exact in binary) then broke the energy balance by 7.5e-9 at 2 ranks.
 
 use super::{block_range, Comm, GHOST};
 use crate::grid::{Boundary, Grid};
