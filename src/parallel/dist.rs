@@ -3,6 +3,9 @@
 //! layers of each neighbour's (`slab::Halo::for_run`), runs the deposition, the whole
 //! hydro step (split/merge, EOS, preliminary and main step with strength), damage and the
 //! EOS refresh on them, and refreshes the ghosts from its neighbours after every step.
+//! The rank's grid spans its slab's layers only (`Slab::grid_in_place`: the hydro's node
+//! arrays, cell ranges and remap scratch scale with the slab), in the whole grid's
+//! coordinates, so its arithmetic is that of one rank.
 //! The ghosts are then exact copies of the neighbours' own particles (every field is
 //! sent), so anything computed per cell on the rank's store is right on its own cells,
 //! and a maximum over its store is a maximum over own particles and copies.
@@ -50,7 +53,8 @@ enum Own {
 pub struct Distributed {
     comm: Rc<dyn Comm>,
     halo: Halo,
-    /// The rank's grid: the whole grid's origin, z cells 0..end of the upper ghosts.
+    /// The rank's grid: its slab's layers `glo..ghi` (own and ghost) in the whole grid's
+    /// coordinates (`Slab::grid_in_place`).
     lg: Grid,
     hydro: HydroStage,
     own: Own,
@@ -80,7 +84,7 @@ impl Distributed {
             return Ok(None);
         }
         let halo = Halo::for_run(grid, comm.size(), comm.rank(), HALO_GHOST)?;
-        let lg = halo.slab.grid_from_origin(grid);
+        let lg = halo.slab.grid_in_place(grid);
         let hydro = make(&lg)?;
         Ok(Some(Distributed { comm, halo, lg, hydro, own: Own::Mask(vec![]), layer: grid.n[0] * grid.n[1], active: false }))
     }
@@ -91,13 +95,13 @@ impl Distributed {
     pub fn scatter(&mut self, st: &mut State, whole_cs: &[u32]) {
         let g = &st.grid;
         let sl = self.halo.slab;
-        let (lo, hi, end) = (sl.lo as usize, sl.hi as usize, sl.ghi as usize);
+        let (lo, hi, end, glo) = (sl.lo as usize, sl.hi as usize, sl.ghi as usize, sl.glo as usize);
         let start = lo - lo.min(HALO_GHOST);
         let mut local = Particles::default();
         if whole_cs.len() == g.cells() + 1 {
             copy_runs(&st.particles, &runs(g, whole_cs, 2, start..end), &mut local);
-            let cs = local_cell_start(g, whole_cs, 2, start..end, 0..end);
-            self.own = Own::Range(cs[lo * self.layer] as usize..cs[hi * self.layer] as usize);
+            let cs = local_cell_start(g, whole_cs, 2, start..end, glo..end);
+            self.own = Own::Range(cs[(lo - glo) * self.layer] as usize..cs[(hi - glo) * self.layer] as usize);
             self.hydro.set_cache(cs);
         } else {
             let p = &st.particles;
@@ -201,17 +205,48 @@ impl Distributed {
     }
 
     /// Every rank's own particles in rank order (the one-rank order) on every rank, and
-    /// the whole grid's per-cell ranges (the cache of the replicated hydro).
-    pub fn gather(&self, p: &Particles) -> Result<(Particles, Vec<u32>), String> {
+    /// the whole grid's per-cell ranges (the cache of the replicated hydro). Streamed: the
+    /// ranks broadcast their own particles in turn and each message is decoded into the
+    /// whole store and dropped, so a rank holds the whole store and one rank's message at
+    /// once. `release`: the rank's store `p` is emptied after packing (the end of a
+    /// phase), else kept (a checkpoint).
+    pub fn gather(&self, p: &mut Particles, release: bool) -> Result<(Particles, Vec<u32>), String> {
         let cs = self.hydro.cell_start();
         if cs.len() != self.lg.cells() + 1 {
             return Err("distributed state: gathered before its first step".into());
         }
         let sl = self.halo.slab;
-        let mine = self.halo.pack(&self.lg, p, cs, sl.lo as usize..sl.hi as usize);
-        let all = self.comm.all_gather_bytes(&mine);
-        let msgs: Vec<(Vec<u8>, usize)> = all.into_iter().zip(self.halo.slabs()).map(|(b, s)| (b, (s.hi - s.lo) as usize * self.layer)).collect();
-        self.halo.unpack_all(p, &msgs)
+        let mut mine = self.halo.pack(&self.lg, p, cs, (sl.lo - sl.glo) as usize..(sl.hi - sl.glo) as usize);
+        let like = p.clone_shape();
+        if release {
+            *p = p.clone_shape();
+        }
+        let own = self.halo.own(&self.lg, cs).len();
+        let counts: Vec<usize> = self.comm.all_gather_f64(&[own as f64]).iter().map(|v| v.first().map_or(0, |&x| x as usize)).collect();
+        let total: usize = counts.iter().sum();
+        let mut whole = Halo::store_of(&like, total);
+        let nf = self.halo.message_fields(&like);
+        let mut wcs = Vec::with_capacity(self.layer * self.halo.slabs().last().map_or(0, |s| s.hi as usize) + 1);
+        let mut at = 0usize;
+        let me = self.comm.rank();
+        for (r, s) in self.halo.slabs().iter().enumerate() {
+            let cells = (s.hi - s.lo) as usize * self.layer;
+            let mut msg = if r == me { std::mem::take(&mut mine) } else { Vec::new() };
+            self.comm.broadcast_bytes(r, &mut msg);
+            let n = super::slab::message_particles(&msg, cells, nf, like.damage.is_some())?;
+            if n != counts[r] || at + n > total {
+                return Err(format!("distributed state: rank {r} sent {n} particles, announced {}", counts[r]));
+            }
+            self.halo.decode_into(&msg, cells, &mut whole, at..at + n);
+            let mut c = at as u32;
+            for k in super::slab::counts(&msg, cells) {
+                wcs.push(c);
+                c += k;
+            }
+            at += n;
+        }
+        wcs.push(at as u32);
+        Ok((whole, wcs))
     }
 
     /// Every rank's tracker folded in rank order (each observed its store: own particles
@@ -272,6 +307,41 @@ impl Distributed {
     }
 }
 
+/// The replicated hydro stage's stand-in while the state is distributed: the phase steps
+/// the rank's slab stage (`Distributed::run_hydro`), and the replicated stage, whose node
+/// arrays and remap scratch span the whole grid, is needed only between pulses (the
+/// relaxation); `fpic run` drops it at the scatter and builds it again at the gather when
+/// a pulse follows. It keeps the remap ranges it is given (a checkpoint's, the gather's)
+/// for the next scatter.
+#[derive(Default)]
+pub struct Parked {
+    cache: Vec<u32>,
+}
+
+impl Stage for Parked {
+    fn name(&self) -> &'static str {
+        "hydro"
+    }
+    fn reads(&self) -> &'static [crate::solver::stage::FieldId] {
+        &[]
+    }
+    fn writes(&self) -> &'static [crate::solver::stage::FieldId] {
+        &[]
+    }
+    fn dt_limit(&self, _state: &State) -> Option<DtLimit> {
+        None
+    }
+    fn run(&mut self, _state: &mut State, _dt: f64) -> Result<(), StageError> {
+        Err(StageError::Fatal("the replicated hydro stage ran while the state is distributed".into()))
+    }
+    fn cache(&self) -> Vec<u32> {
+        self.cache.clone()
+    }
+    fn set_cache(&mut self, cache: Vec<u32>) {
+        self.cache = cache;
+    }
+}
+
 impl Spread for Distributed {
     fn matter(&self, cm: CellMatter) -> CellMatter {
         let sl = self.halo.slab;
@@ -298,6 +368,17 @@ fn particle_bytes(strength: bool, damage: bool) -> (usize, usize) {
     (8 * (15 + extra) + 4 + usize::from(damage), 4 + usize::from(damage) + 8 * (15 + extra))
 }
 
+/// Bytes per cell of the deposition's whole-grid arrays on every rank: the cell matter the
+/// rays see (mass, density, material: 18), the J per cell of the step (8), the specific
+/// energy deposited per cell (8) and the cached trace of a whole bunch (18).
+const DEPOSITION_CELL_BYTES: usize = 52;
+
+/// Bytes of a hydro stage's grid-sized arrays on `g`: the node records and clip flags, the
+/// per-cell particle ranges and the remap's spare ones.
+fn grid_bytes(g: &Grid) -> usize {
+    g.nodes() * (std::mem::size_of::<crate::hydro::Node>() + 1) + 8 * (g.cells() + 1)
+}
+
 /// Text for `fpic check --ranks N`: the distributed state of the dynamic phases on
 /// `ranks` ranks — per rank its z layers, its own particles and ghost copies and the
 /// bytes of its particle store, from the initial particles per z layer `layers` — or why
@@ -310,7 +391,7 @@ pub fn describe(grid: &Grid, ranks: usize, layers: &[usize], strength: bool, dam
     let total: usize = layers.iter().sum();
     let mib = |n: usize| n as f64 / 1048576.0;
     let mut s = format!("#   dynamic phase: distributed state (parallel::dist), z slabs with {HALO_GHOST} ghost layers per side; one rank holds {total} particles, {:.2} MiB\n", mib(total * pb));
-    let mut largest = 0;
+    let (mut largest, mut largest_grid) = (0, 0);
     for r in 0..ranks {
         let sl = super::slab::Slab::new(grid, 2, ranks, r, HALO_GHOST);
         let (lo, hi) = (sl.lo as usize, sl.hi as usize);
@@ -319,9 +400,12 @@ pub fn describe(grid: &Grid, ranks: usize, layers: &[usize], strength: bool, dam
         let ghosts: usize = layers[start..lo].iter().sum::<usize>() + layers[hi..end].iter().sum::<usize>();
         let sent: usize = [(r > 0, lo..(lo + HALO_GHOST).min(hi)), (r + 1 < ranks, hi.saturating_sub(HALO_GHOST).max(lo)..hi)].into_iter().filter(|x| x.0).map(|x| layers[x.1].iter().sum::<usize>()).sum();
         largest = largest.max((own + ghosts) * pb);
-        s += &format!("#     rank {r:>4}: own z layers {lo}..{hi}, store {start}..{end}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; halo messages {:.2} MiB out per step\n", mib((own + ghosts) * pb), mib(sent * mb + 4 * grid.n[0] * grid.n[1] * HALO_GHOST * 2));
+        let slab_grid = sl.grid_in_place(grid);
+        let gb = grid_bytes(&slab_grid);
+        largest_grid = largest_grid.max(gb);
+        s += &format!("#     rank {r:>4}: own z layers {lo}..{hi}, store {start}..{end}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; slab grid layers {}..{}, {:.2} MiB of node arrays and cell ranges; halo messages {:.2} MiB out per step\n", mib((own + ghosts) * pb), sl.glo, sl.ghi, mib(gb), mib(sent * mb + 4 * grid.n[0] * grid.n[1] * HALO_GHOST * 2));
     }
-    s += &format!("#     largest rank store {:.2} MiB = {:.0}% of one rank's (particles at the start; the stepper keeps a backup copy of the store, and grid-sized arrays stay whole)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64);
-    s += "#     gathered on every rank at the end of each dynamic phase and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
+    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, slab grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, and the pulse's rays stay whole on every rank)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
+    s += "#     gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
     s
 }

@@ -33,9 +33,16 @@
 //!   state is distributed; each rank holds only its slab and ghosts, runs the whole step
 //!   on them and refreshes the ghost layers from its two neighbours afterwards; particles
 //!   that moved into a neighbour's cells are in its ghost layers and become its own
-//!   (migration after the main step, before the next split/merge). Its slab grid starts
-//!   at the slab: bit-identical to one rank when the slab origins are exact in binary (as
-//!   in `halo_slabs_match_one_rank`), within round-off otherwise.
+//!   (migration after the main step, before the next split/merge). The benchmark's slab
+//!   grid starts at the slab (`Slab::grid`): bit-identical to one rank when the slab
+//!   origins are exact in binary (as in `halo_slabs_match_one_rank`), within round-off
+//!   otherwise. A run's slab grid (`Slab::grid_in_place`) spans the slab's layers only
+//!   but keeps the whole grid's origin and the index of its first layer (`Grid::first`),
+//!   so the kernels compute a cell coordinate as on the whole grid and subtract the
+//!   integer offset (exact): the bits of one rank. With the origin moved to the slab a
+//!   rank and its neighbour round a shared particle's stencil differently, their
+//!   redundant split/merge and sliver decisions can disagree, and `decay` (0.04 cells,
+//!   not exact in binary) then broke the energy balance by 7.5e-9 at 2 ranks.
 
 use super::{block_range, Comm, GHOST};
 use crate::grid::{Boundary, Grid};
@@ -103,6 +110,14 @@ impl Slab {
         let mut l = g.clone();
         l.n[self.axis] = self.ghi as usize;
         l
+    }
+    /// The grid of the slab's cells `glo..ghi` in the whole grid's coordinates
+    /// (`Grid::slab`: the whole grid's origin, the index of its first layer `glo`;
+    /// non-periodic axis): a particle's cell coordinate (x − origin)/Δx, its stencil
+    /// weights and the cell faces are the bits of the whole grid, and the arrays span the
+    /// slab only.
+    pub fn grid_in_place(&self, g: &Grid) -> Grid {
+        Grid::slab(g, self.axis, self.glo as usize, self.ghi as usize)
     }
     /// Own cells in local indices along the axis.
     fn own_local(&self) -> Range<usize> {
@@ -487,19 +502,15 @@ impl Halo {
         Ok(Halo { slab: slabs[rank], lower, upper, slabs, ghost, length: grid.dx[2] * grid.n[2] as f64, sent: 0, received: 0, pack_s: 0.0, wait_s: 0.0, unpack_s: 0.0, bufs: Default::default(), eos: false })
     }
 
-    /// The halo of a run's distributed state (`parallel::dist`, non-periodic z): every
-    /// slab's grid starts at the whole grid's origin (`Slab::grid_from_origin`, cells
-    /// below the lower ghosts empty), so the stencil weights are the bits of one rank, and
-    /// the messages carry pressure, sound speed and temperature as well.
+    /// The halo of a run's distributed state (`parallel::dist`, non-periodic z): each
+    /// rank's grid is its slab's layers in the whole grid's coordinates
+    /// (`Slab::grid_in_place`), and the messages carry pressure, sound speed and
+    /// temperature as well.
     pub fn for_run(grid: &Grid, ranks: usize, rank: usize, ghost: usize) -> Result<Halo, String> {
         if grid.boundary[2] == Boundary::Periodic {
             return Err("z is periodic".into());
         }
         let mut h = Halo::new(grid, ranks, rank, ghost)?;
-        for s in h.slabs.iter_mut() {
-            s.glo = 0;
-        }
-        h.slab = h.slabs[rank];
         h.eos = true;
         Ok(h)
     }
@@ -512,38 +523,29 @@ impl Halo {
         b
     }
 
-    /// Decode messages of `cells` cells each (as `pack` writes them), in order, into one
-    /// store shaped like `like`, and its per-cell ranges.
-    pub fn unpack_all(&self, like: &Particles, msgs: &[(Vec<u8>, usize)]) -> Result<(Particles, Vec<u32>), String> {
-        let nf = sent_f64(like, self.eos).len();
-        let damage = like.damage.is_some();
-        let mut ns = Vec::with_capacity(msgs.len());
-        for (m, cells) in msgs {
-            ns.push(message_particles(m, *cells, nf, damage)?);
-        }
-        let total: usize = ns.iter().sum();
+    /// Decode a message of `cells` cells (as `pack` writes it, checked by
+    /// `message_particles`) into slots `r` of `p`.
+    pub fn decode_into(&self, b: &[u8], cells: usize, p: &mut Particles, r: Range<usize>) {
+        decode(b, cells, p, r, 0.0, self.eos);
+    }
+
+    /// f64 fields per particle of a message (as `pack` writes them for a store like `p`).
+    pub fn message_fields(&self, p: &Particles) -> usize {
+        sent_f64(p, self.eos).len()
+    }
+
+    /// A store shaped like `like` with `n` particles (every field zero), to decode into.
+    pub fn store_of(like: &Particles, n: usize) -> Particles {
         let mut p = like.clone_shape();
-        p.body.resize(total, 0);
-        p.material.resize(total, 0);
+        p.body.resize(n, 0);
+        p.material.resize(n, 0);
         if let Some(d) = p.damage.as_mut() {
-            d.fractured.resize(total, 0);
+            d.fractured.resize(n, 0);
         }
         for v in f64_fields_mut(&mut p) {
-            v.resize(total, 0.0);
+            v.resize(n, 0.0);
         }
-        let mut cs = Vec::with_capacity(msgs.iter().map(|m| m.1).sum::<usize>() + 1);
-        let mut at = 0usize;
-        for ((m, cells), n) in msgs.iter().zip(ns) {
-            decode(m, *cells, &mut p, at..at + n, 0.0, self.eos);
-            let mut c = at as u32;
-            for k in counts(m, *cells) {
-                cs.push(c);
-                c += k;
-            }
-            at += n;
-        }
-        cs.push(at as u32);
-        Ok((p, cs))
+        p
     }
 
     /// Every rank's slab.
@@ -760,13 +762,13 @@ fn pack_into(b: &mut Vec<u8>, p: &Particles, cs: &[u32], layer: usize, layers: R
 }
 
 /// The per-cell counts of a message of `cells` cells (none when it is empty).
-fn counts(b: &[u8], cells: usize) -> impl Iterator<Item = u32> + '_ {
+pub(super) fn counts(b: &[u8], cells: usize) -> impl Iterator<Item = u32> + '_ {
     b[..(cells * 4).min(b.len())].chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
 }
 
 /// Particles in a message of `cells` cells with `nf` f64 fields; an error when its length
 /// does not match its counts.
-fn message_particles(b: &[u8], cells: usize, nf: usize, damage: bool) -> Result<usize, String> {
+pub(super) fn message_particles(b: &[u8], cells: usize, nf: usize, damage: bool) -> Result<usize, String> {
     if b.is_empty() && cells == 0 {
         return Ok(0);
     }
