@@ -27,7 +27,7 @@ fn heated_slab_coarse_initial_pressure() {
 
 #[test]
 fn spall_pair_coarse_threshold() {
-    check(&heated_slab_spall(0).unwrap(), &["centre_tension_below", "fractured_particles_below", "fracture_missing_above", "first_fracture_offset_cells_above"]);
+    check(&heated_slab_spall(0).unwrap(), &["centre_tension_below", "centre_tension_peak_below", "fractured_particles_below", "fracture_missing_above", "first_fracture_offset_cells_above"]);
 }
 
 #[test]

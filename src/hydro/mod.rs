@@ -426,10 +426,13 @@ pub fn viscosity(q_lin: f64, q_quad: f64, rho: f64, c: f64, div: f64, dx: f64) -
     }
 }
 
-/// Linear viscosity in expansion (Pa, ≤ 0) for divergence `div` > 0: q = −Q_e ρ c Δx ∇·u
-/// (0 in compression). It damps the dispersive ringing behind release fronts, which in a
-/// solid is tension: without it two meeting releases overshoot to ≈ 1.3× their amplitude
-/// (validation/solid-heated-slab, spall pair). Dissipative: −q ∇·u ≥ 0 goes to heat.
+/// Linear viscosity in expansion (Pa, ≤ 0) for the limited expansive divergence `div`
+/// (1/s, [`limited_expansion`] in the force pass): q = −Q_e ρ c Δx div (0 for div ≤ 0).
+/// It damps the dispersive ringing behind release fronts, which in a solid is tension:
+/// without it two meeting releases overshoot to ≈ 1.3× their amplitude
+/// (validation/solid-heated-slab, spall pair). Limited like the compression q, it acts at
+/// kinks and oscillations, not across a smooth ramp: unlimited, it spread release fronts
+/// diffusively (width ∝ (Δx t)^½). Dissipative: −q div ≥ 0 goes to heat.
 #[inline]
 pub fn expansion_viscosity(q_exp: f64, rho: f64, c: f64, div: f64, dx: f64) -> f64 {
     if div > 0.0 {
@@ -515,6 +518,45 @@ fn limited_divergence(g: &Grid, np: NodePtr, off: &[usize; 8], inv: &[f64; 3], c
     d[0] + d[1] + d[2]
 }
 
+/// The divergence the expansion viscosity sees for a particle with stencil `st` (the
+/// mirror of [`limited_divergence`], same neighbour rules): its expansive gradient
+/// components l_a > 0 scaled by 1 − ψ_a, ψ_a the Christensen limiter of the cell-centred
+/// ∂u_a/∂x_a of its cell and the two neighbours along a; ≥ 0. ψ = 1 where the velocity
+/// is linear across the three cells (a rarefaction fan, a resolved release ramp: no
+/// viscosity, so the front does not diffuse), ψ = 0 at a jump or where ∂u_a/∂x_a changes
+/// sign (the ringing behind a release front). With ψ = 0 everywhere: max(0, ∇·u).
+#[inline]
+fn limited_expansion(g: &Grid, np: NodePtr, off: &[usize; 8], inv: &[f64; 3], st: &Stencil) -> f64 {
+    let sx = g.n[0] + 1;
+    let stride = [1, sx, sx * (g.n[1] + 1)];
+    let c = [st.base % sx, (st.base % stride[2]) / sx, st.base / stride[2]];
+    let mut l = [0.0; 3];
+    for k in 0..8 {
+        // SAFETY: the particle's own cell nodes; only `ub` is read.
+        let nd = unsafe { np.at(st.base + off[k]) };
+        for d in 0..3 {
+            l[d] += nd.ub[d] * st.gs[k][d];
+        }
+    }
+    let mut div = 0.0;
+    for a in 0..3 {
+        // SAFETY: node indices of cells inside the grid; only `ub` is read.
+        let dc = if l[a] > 0.0 { unsafe { cell_strain(np, st.base, off, a, inv[a]) } } else { 0.0 };
+        if !(dc > 0.0) {
+            div += l[a];
+            continue;
+        }
+        let periodic = g.boundary[a] == Boundary::Periodic;
+        let n = g.n[a];
+        let lo = if c[a] > 0 { Some(st.base - stride[a]) } else { periodic.then(|| st.base + (n - 1) * stride[a]) };
+        let hi = if c[a] + 1 < n { Some(st.base + stride[a]) } else { periodic.then(|| st.base - (n - 1) * stride[a]) };
+        // SAFETY: as above.
+        let nb = |j: Option<usize>| j.map_or(dc, |j| unsafe { cell_strain(np, j, off, a, inv[a]) });
+        div += (1.0 - christensen_psi(nb(lo) / dc, nb(hi) / dc)) * l[a];
+    }
+    div.max(0.0)
+}
+
 /// Pass 2: artificial viscosity from u^n (into `q`: `viscosity` in compression,
 /// `expansion_viscosity` with `q_exp` in expansion) and node forces
 /// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np]. With `limiter` the divergence in the
@@ -590,7 +632,7 @@ fn force_range_impl(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
                 div
             };
         }
-        let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div_q, dxq) + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], div, dxq);
+        let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div_q, dxq) + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], if q_exp > 0.0 && div > 0.0 { limited_expansion(g, np, &off, &inv, &st) } else { 0.0 }, dxq);
         // SAFETY: each particle index is visited once.
         unsafe { qp.set(i, qi) };
         let v = parts.volume(i);

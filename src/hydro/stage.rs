@@ -27,7 +27,7 @@ pub struct HydroParams {
     /// ~10%); kinetic energy a blend removes stays in the total energy as heat.
     pub pic_fraction: f64,
     /// Linear viscosity coefficient in expansion Q_e (`expansion_viscosity`); 0 keeps
-    /// the viscosity compression-only. Default 0 (the solver sets 0.25 when strength or
+    /// the viscosity compression-only. Default 0 (the solver sets 1.0 when strength or
     /// damage runs: solids carry tension, and release fronts ring without it).
     pub q_exp: f64,
     /// Density and sound-speed floors (counted when used).

@@ -221,9 +221,9 @@ pub struct Numerics {
     /// in smooth compression such as convergent flow (`hydro::christensen_psi`). Default false,
     /// as in the validation cases (`HydroParams`): what runs by default is what is validated.
     pub q_limiter: bool,
-    /// Linear viscosity coefficient in expansion Q_e (`hydro::expansion_viscosity`);
-    /// None: 0.25 when strength or damage runs (it damps the tension ringing behind
-    /// release fronts that would fracture early), 0 otherwise.
+    /// Linear viscosity coefficient in expansion Q_e (`hydro::expansion_viscosity`, with
+    /// Christensen's limiter); None: 1.0 when strength or damage runs (it damps the
+    /// tension ringing behind release fronts that would fracture early), 0 otherwise.
     pub q_expansion: Option<f64>,
     /// Retries of a rejected step, each halving dt (default 8).
     pub max_retries: usize,

@@ -39,12 +39,14 @@ impl DeviatorUpdate for StrengthHook {
     }
 }
 
-/// Expansion viscosity Q_e (`hydro::expansion_viscosity`) of a run with strength or
-/// damage when `numerics.q_expansion` is not given. Measured on the heated-slab spall pair
-/// (validation/solid-heated-slab): with 0 the meeting releases overshoot to 1.33 p0 and
-/// fracture comes 23 % early; 0.125 leaves 7 %; 0.25 brings the peak to 1.01–1.05 p0 and
-/// the fracture time within 2 %; 0.5 over-smears the tension rise (+5 %).
-pub const Q_EXPANSION_SOLID: f64 = 0.25;
+/// Expansion viscosity Q_e (`hydro::expansion_viscosity`, Christensen-limited) of a run
+/// with strength or damage when `numerics.q_expansion` is not given. Measured on the
+/// heated-slab spall pair (validation/solid-heated-slab), overshoot of the meeting
+/// releases at 100 / 200 / 400 cells: 0 → 1.34, 1.32, 1.30 p0; 0.5 → 1.16; 0.75 →
+/// 1.08–1.06; 1.0 → 1.025, 1.014, 1.005 (the least); 1.5 → 1.03–1.02; 2.0 → 1.03–1.02,
+/// the release front no sharper. Through the limiter the ringing is damped and a resolved
+/// front is not: its threshold level comes 10.7 ns late at 400 cells (0 here: 12.4 ns).
+pub const Q_EXPANSION_SOLID: f64 = 1.0;
 
 /// The hydro stage of a scene.
 /// Under mpirun, when the dynamic phases cannot run on a distributed state

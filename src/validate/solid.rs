@@ -715,6 +715,9 @@ struct SpallRun {
     first_time_ref: f64,
     /// Centre tension, median over the middle 60 % of the hold (Pa).
     tension: f64,
+    /// Largest centre tension up to t_meet + 0.8 L/c (Pa): p0 exactly, above it the
+    /// overshoot of the meeting releases (the scheme's ringing).
+    peak: f64,
     p0: f64,
     res: String,
     cells: usize,
@@ -777,16 +780,21 @@ fn spall_slab(level: usize, factor: f64) -> Result<SpallRun, String> {
     let cc = centre_columns(&g);
     let (mut first, mut first_offset, mut extent) = (None, f64::NAN, 0.0f64);
     let mut tension: Vec<f64> = Vec::new();
+    let mut peak = f64::NEG_INFINITY;
     let fractured_x = |r: &SolidRun| -> Vec<f64> {
         let p = r.p();
         p.damage.as_ref().map(|d| (0..p.len()).filter(|&i| d.fractured[i] != 0).map(|i| p.x[0][i]).collect()).unwrap_or_default()
     };
     run.run_to(1.2e-6, 200_000, |r| {
         let t = r.st.time;
-        if t > t_meet + 0.2 * hold && t < t_meet + 0.8 * hold {
+        if t < t_meet + 0.8 * hold {
             let cols = r.columns();
             let v: Vec<f64> = cc.iter().filter_map(|&k| r.column(k, &cols).map(|v| -v[1])).collect();
-            tension.push(v.iter().sum::<f64>() / v.len().max(1) as f64);
+            let sc = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            peak = peak.max(sc);
+            if t > t_meet + 0.2 * hold {
+                tension.push(sc);
+            }
         }
         let xs = fractured_x(r);
         if first.is_none() && !xs.is_empty() {
@@ -807,6 +815,7 @@ fn spall_slab(level: usize, factor: f64) -> Result<SpallRun, String> {
         first_time: first.unwrap_or(f64::NAN),
         first_time_ref: t_meet + t_f,
         tension: tension.get(tension.len() / 2).copied().unwrap_or(f64::NAN),
+        peak,
         p0,
         res: format!("{n}x2x2 ({} steps)", run.steps),
         cells: n * 4,
@@ -815,9 +824,11 @@ fn spall_slab(level: usize, factor: f64) -> Result<SpallRun, String> {
 }
 
 /// solid-heated-slab spall pair: p0 = 0.8 σ* — no fracture, and the centre tension is
-/// p0; p0 = 1.25 σ* — fracture, first at the centre (within a cell of it), confined to
-/// the model's zone (within 2 % of L of [`SpallRun::extent_ref`]), first fracture time
-/// against L/(2c) + t_f(p0).
+/// p0 (median of the hold, 2 %) with its peak at most 3 % above it (the ringing of the
+/// meeting releases: the damage rate goes as σ_max^{α−1}, α = 4, and 1.03³ = 1.09, a 10 %
+/// faster damage at most); p0 = 1.25 σ* — fracture, first at the centre (within a cell
+/// of it), confined to the model's zone (within 2 % of L of [`SpallRun::extent_ref`]),
+/// first fracture time against t_th + t_f(p0).
 pub fn heated_slab_spall(level: usize) -> Result<Vec<Metric>, String> {
     let case = "solid-heated-slab-spall";
     let b = spall_slab(level, 0.8)?;
@@ -829,6 +840,7 @@ pub fn heated_slab_spall(level: usize) -> Result<Vec<Metric>, String> {
     let off = if a.first_offset_cells.is_finite() { a.first_offset_cells } else { f64::INFINITY };
     Ok(vec![
         metric(case, res, cells, rt, "centre_tension_below", b.tension, b.p0, rel(b.tension, b.p0), 0.02),
+        metric(case, res, cells, rt, "centre_tension_peak_below", b.peak, b.p0, (b.peak / b.p0 - 1.0).max(0.0), 0.03),
         metric(case, res, cells, rt, "fractured_particles_below", b.fractured as f64, 0.0, b.fractured as f64, 0.0),
         metric(case, res, cells, rt, "fracture_missing_above", missing, 0.0, missing, 0.0),
         metric(case, res, cells, rt, "first_fracture_offset_cells_above", off, 0.5, (off - 0.5).max(0.0), 0.5),
