@@ -43,10 +43,12 @@ fn convergence_run_estimates_errors() {
 /// Full physics (deposition, hydro, brittle fracture) on the thin-slab convergence scene at
 /// 0.566, 0.4 and 0.283 mm (the dynamic phase cut at 2 µs: the tension peak lies at
 /// ~1.1 µs at every level). Every criterion's margin is studied on its own and the worst
-/// margin is the brittle tension's; its levels are not in the asymptotic range (observed
-/// order ~4.9 here, and a fourth level at 0.14 mm makes it oscillatory: README), so the
-/// study must say so and use the larger safety factor. The failure is conclusive (margin
-/// ≈ −5.8, error ≈ 0.2), and the peak temperature converges with an order near 2.
+/// margin is the brittle tension's. With the Christensen-limited expansion viscosity
+/// (2026-12-15) that margin converges, −2.71, −3.88, −4.64 with order 1.75 (the tension
+/// peaks where release fronts cross): the study must call it asymptotic and
+/// use Roache's 1.25 (before, with the unlimited viscosity, order ~4.9, not asymptotic,
+/// 3.0). The failure is conclusive, and the peak temperature converges with an order
+/// near 2.
 #[test]
 fn full_physics_convergence_on_the_thin_slab() {
     let d = std::env::temp_dir().join(format!("fpic-conv-thin-{}", std::process::id()));
@@ -69,8 +71,8 @@ fn full_physics_convergence_on_the_thin_slab() {
     let m = get("margin.worst");
     assert!(m["note"].as_str().unwrap().contains("slab.brittle-tension"), "{}", m["note"]);
     assert_eq!(series("margin.worst", "values"), series("margin.slab.brittle-tension", "values"));
-    assert_eq!(m["asymptotic"], false, "{}", m["note"]);
-    assert_eq!(m["safety_factor"].as_f64(), Some(3.0));
+    assert_eq!(m["asymptotic"], true, "{}", m["note"]);
+    assert_eq!(m["safety_factor"].as_f64(), Some(1.25));
     let t = get("peak.temperature_K");
     let p = t["observed_order"].as_f64().unwrap();
     assert!(t["asymptotic"] == true && (1.5..=2.5).contains(&p), "peak temperature order {p}: {}", t["note"]);

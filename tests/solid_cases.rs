@@ -69,3 +69,45 @@ fn fractured_particles_carry_no_tension_and_the_flag_follows_porosity() {
     let f = &st.particles.damage.as_ref().unwrap().fractured;
     assert_eq!(f, &vec![0, 1, 0]);
 }
+
+/// The expansion viscosity is limited (`hydro::limited_expansion`): it vanishes where the
+/// velocity is linear across a cell and its neighbours (uniform expansion, free faces
+/// included) and is the full −Q_e ρ c Δx ∂u/∂x in the cell just past a kink of u(x);
+/// none with Q_e = 0.
+#[test]
+fn expansion_viscosity_is_zero_on_a_linear_release_and_full_at_a_kink() {
+    use fpic::grid::{Boundary, Grid};
+    use fpic::hydro::{scatter_force, Nodes};
+    use fpic::particles::init::{fill, CellInit};
+    let al = fpic::material::library::aluminium();
+    let eos = vec![fpic::material::eos::build(&al.eos, &al).unwrap()];
+    let dx = 1e-3;
+    let mut g = Grid::new([0.0; 3], [dx; 3], [8, 1, 1]);
+    g.boundary = [Boundary::Free, Boundary::Periodic, Boundary::Periodic];
+    let p = fill(&g, &eos, |_| Some(CellInit { body: 0, material: 0, rho: al.density, e_internal: 0.0, u: [0.0; 3] })).unwrap();
+    // one z-layer: the force pass reads only its first and last entry
+    let cell_start = vec![0u32, p.len() as u32];
+    let (q_e, a) = (1.0, 1e4);
+    let q_of = |u: &dyn Fn(f64) -> f64, q_exp: f64| -> Vec<f64> {
+        let mut n = Nodes::new(&g);
+        for (j, nd) in n.v.iter_mut().enumerate() {
+            nd.ub[0] = u((j % (g.n[0] + 1)) as f64 * dx);
+        }
+        let mut q = vec![f64::NAN; p.len()];
+        scatter_force(&g, &p, &cell_start, &mut n, &mut q, 0.5, 2.0, false, q_exp);
+        q
+    };
+    let full = |i: usize| -q_e * p.rho[i] * p.c[i] * dx * a;
+    // uniform expansion u = a x: linear, no viscosity anywhere
+    let q = q_of(&|x| a * x, q_e);
+    assert!(q.iter().all(|&v| v == 0.0), "{q:?}");
+    // kink at x = 3Δx: at rest to the left, expanding at rate a to the right
+    let xk = 3.0 * dx;
+    let q = q_of(&|x| a * (x - xk).max(0.0), q_e);
+    for i in 0..p.len() {
+        let x = p.x[0][i];
+        let want = if x > xk && x < xk + dx { full(i) } else { 0.0 };
+        assert!((q[i] - want).abs() <= 1e-12 * full(i).abs(), "x {x}: q {} want {want}", q[i]);
+    }
+    assert!(q_of(&|x| a * (x - xk).max(0.0), 0.0).iter().all(|&v| v == 0.0));
+}
