@@ -85,8 +85,8 @@ fn expansion_viscosity_is_zero_on_a_linear_release_and_full_at_a_kink() {
     let mut g = Grid::new([0.0; 3], [dx; 3], [8, 1, 1]);
     g.boundary = [Boundary::Free, Boundary::Periodic, Boundary::Periodic];
     let p = fill(&g, &eos, |_| Some(CellInit { body: 0, material: 0, rho: al.density, e_internal: 0.0, u: [0.0; 3] })).unwrap();
-    // one z-layer: the force pass reads only its first and last entry
-    let cell_start = vec![0u32, p.len() as u32];
+    // particles in cell order (`fill`): the first particle of each cell, and the end
+    let cell_start: Vec<u32> = (0..=g.n[0]).map(|c| (0..p.len()).filter(|&i| p.x[0][i] < c as f64 * dx).count() as u32).collect();
     let (q_e, a) = (1.0, 1e4);
     let q_of = |u: &dyn Fn(f64) -> f64, q_exp: f64| -> Vec<f64> {
         let mut n = Nodes::new(&g);
