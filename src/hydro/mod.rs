@@ -80,21 +80,24 @@ impl SyncPtr {
 }
 
 /// One grid node of the preliminary step. The fields of a node sit together so that the 8
-/// corners of a particle touch few cache lines in every pass.
+/// corners of a particle touch few cache lines in every pass. The order is fixed
+/// (`repr(C)`) for the 4-wide loads of `corner_sums_avx2` and `deviator_force_avx2`: (ub, mk),
+/// (p, m) and (m, f) are each four consecutive f64.
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(C)]
 pub struct Node {
-    /// Mass (kg); after `update_nodes`: kinetic power per unit mass F·ū/M (W/kg).
-    pub m: f64,
+    /// Old velocity u^n; after `update_nodes`: ū = (u^n + u^{n+1})/2 (m/s).
+    pub ub: [f64; 3],
     /// Node volume Σ_p S_np V_p (m³); after `node_velocities`: the kinematic mass
     /// M' = max(M, f ρ̄ V_cell/8) with ρ̄ = M / volume (kg); after `update_nodes`: M (kg).
     /// See "Free surfaces".
     pub mk: f64,
     /// Momentum (kg m/s); after `update_nodes`: new velocity u^{n+1} (m/s).
     pub p: [f64; 3],
+    /// Mass (kg); after `update_nodes`: kinetic power per unit mass F·ū/M (W/kg).
+    pub m: f64,
     /// Force (N); after `update_nodes`: acceleration F/M (m/s²).
     pub f: [f64; 3],
-    /// Old velocity u^n; after `update_nodes`: ū = (u^n + u^{n+1})/2 (m/s).
-    pub ub: [f64; 3],
 }
 
 /// Node records of the preliminary step (reused between steps), (nx+1)(ny+1)(nz+1).
@@ -104,12 +107,14 @@ pub struct Nodes {
     /// Wall-clipped velocity components (bit a for axis a), set by `wall_clip_force`;
     /// `FLOORED` set (and the rest cleared) by `node_velocities`.
     pub clip: Vec<u8>,
+    /// Some node is `FLOORED` (set by `node_velocities`, so that no pass scans `clip`).
+    pub floored: bool,
 }
 
 impl Nodes {
     pub fn new(g: &Grid) -> Nodes {
         let n = g.nodes();
-        Nodes { v: vec![Node::default(); n], clip: vec![0; n] }
+        Nodes { v: vec![Node::default(); n], clip: vec![0; n], floored: false }
     }
     pub fn len(&self) -> usize {
         self.v.len()
@@ -334,7 +339,7 @@ pub fn wall_clip_momentum(g: &Grid, v: &mut [Node]) {
 /// the step): then ū = 0 at the node, the wall does no work and total energy stays exact. A
 /// node at rest on the wall keeps 0. Clipped components are marked in `n.clip`.
 pub fn wall_clip_force(g: &Grid, n: &mut Nodes, dt: f64) {
-    let Nodes { v, clip } = n;
+    let Nodes { v, clip, .. } = n;
     wall_faces(g, |a, face, j| {
         let nd = &mut v[j];
         let (fv, u, mm) = (nd.f[a], nd.ub[a], nd.mk);
@@ -380,25 +385,33 @@ fn wall_faces(g: &Grid, mut f: impl FnMut(usize, usize, usize)) {
 /// f V_cell/8 at the node's own mean density M/V_n (see "Free surfaces" in the module
 /// doc); floored nodes are marked `FLOORED` (every other bit of `clip` is cleared).
 /// Nodes touched by a full cell of matter have V_n ≥ V_cell/8 and keep M' = M (f ≤ 1).
-/// The forces are zeroed for `scatter_force`.
+/// The forces are zeroed for `scatter_force`; `n.floored` tells whether any node is floored.
 pub fn node_velocities(g: &Grid, n: &mut Nodes, f: f64) {
     let vmin = f * g.cell_volume() / 8.0;
-    n.v.par_chunks_mut(CHUNK).zip(n.clip.par_chunks_mut(CHUNK)).for_each(|(out, fl)| {
-        for (nd, c) in out.iter_mut().zip(fl.iter_mut()) {
-            let (mm, vn) = (nd.m, nd.mk);
-            nd.f = [0.0; 3];
-            if vn > 0.0 && vn < vmin && mm > 0.0 {
-                nd.mk = mm * (vmin / vn);
-                *c = FLOORED;
-            } else {
-                nd.mk = mm;
-                *c = 0;
+    n.floored = n
+        .v
+        .par_chunks_mut(CHUNK)
+        .zip(n.clip.par_chunks_mut(CHUNK))
+        .map(|(out, fl)| {
+            let mut any = false;
+            for (nd, c) in out.iter_mut().zip(fl.iter_mut()) {
+                let (mm, vn) = (nd.m, nd.mk);
+                nd.f = [0.0; 3];
+                if vn > 0.0 && vn < vmin && mm > 0.0 {
+                    nd.mk = mm * (vmin / vn);
+                    *c = FLOORED;
+                    any = true;
+                } else {
+                    nd.mk = mm;
+                    *c = 0;
+                }
+                for a in 0..3 {
+                    nd.ub[a] = if mm > 0.0 { nd.p[a] / mm } else { 0.0 };
+                }
             }
-            for a in 0..3 {
-                nd.ub[a] = if mm > 0.0 { nd.p[a] / mm } else { 0.0 };
-            }
-        }
-    });
+            any
+        })
+        .reduce(|| false, |a, b| a | b);
 }
 
 /// Velocity gradient L[i][j] = Σ_n u_n,i ∂_j S_n from a node velocity field `u(node)`.
@@ -555,15 +568,60 @@ struct ForceCtx<'a> {
     q_exp: f64,
 }
 
-avx2_dispatch! {
-    /// [`force_range_impl`], with AVX2 when `avx2` (same bits).
-    fn force_range / force_range_avx2 => force_range_impl(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) -> ()
+/// [`force_range_impl`], with AVX2 when `avx2` (same bits).
+fn force_range(cx: &ForceCtx<'_>, r: std::ops::Range<usize>, avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: the CPU has AVX2 (checked by the caller).
+        return unsafe { force_range_avx2(cx, r) };
+    }
+    let _ = avx2;
+    force_range_impl::<false>(cx, r)
+}
+
+/// [`force_range_impl`] compiled with AVX2, with the vector deviator forces.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn force_range_avx2(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
+    force_range_impl::<true>(cx, r)
+}
+
+/// Add the deviator's share of the node forces of one particle, F_n += pt ∇S_n − V s·∇S_n,
+/// with the three components of a node in lanes 1..3 of a 4-wide vector loaded from (m, f)
+/// (lane 0, the mass, is written back unchanged): the products and sums of the scalar
+/// branch of `force_range_impl`, in its order, so the same bits.
+///
+/// # Safety
+/// The CPU has AVX2; the stencil's corner nodes are written by this thread only.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn deviator_force_avx2(np: NodePtr, st: &Stencil, off: &[usize; 8], s: &[f64; 6], pt: f64, v: f64) {
+    use std::arch::x86_64::*;
+    // columns of the symmetric deviator (Voigt xx yy zz xy yz zx), rows in lanes 1..3
+    let c0 = _mm256_set_pd(s[5], s[3], s[0], 0.0);
+    let c1 = _mm256_set_pd(s[4], s[1], s[3], 0.0);
+    let c2 = _mm256_set_pd(s[2], s[4], s[5], 0.0);
+    let (ptv, vv) = (_mm256_set1_pd(pt), _mm256_set1_pd(v));
+    for k in 0..8 {
+        let gk = st.gs[k];
+        let g = _mm256_set_pd(gk[2], gk[1], gk[0], 0.0);
+        let sg = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(c0, _mm256_set1_pd(gk[0])), _mm256_mul_pd(c1, _mm256_set1_pd(gk[1]))), _mm256_mul_pd(c2, _mm256_set1_pd(gk[2])));
+        let p = (np.0.add(st.base + off[k]) as *mut f64).add(7);
+        let old = _mm256_loadu_pd(p);
+        let new = _mm256_add_pd(old, _mm256_sub_pd(_mm256_mul_pd(ptv, g), _mm256_mul_pd(vv, sg)));
+        _mm256_storeu_pd(p, _mm256_blend_pd::<0b1110>(old, new));
+    }
 }
 
 /// The particles `r` (one z-layer) of [`scatter_force`]; no other thread may touch the
-/// node planes of the layer meanwhile.
+/// node planes of the layer meanwhile. `V`: the AVX2 deviator forces (only from
+/// `force_range_avx2`).
 #[inline(always)]
-fn force_range_impl(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
+fn force_range_impl<const V: bool>(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
     let ForceCtx { g, parts, off, inv, np, qp, dxq, q_lin, q_quad, limiter, q_exp } = *cx;
     let dev = parts.strength.as_ref();
     let sx = g.n[0] + 1;
@@ -607,6 +665,12 @@ fn force_range_impl(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
             }
             Some(sf) => {
                 let s = [sf.s[0][i], sf.s[1][i], sf.s[2][i], sf.s[3][i], sf.s[4][i], sf.s[5][i]];
+                #[cfg(target_arch = "x86_64")]
+                if V {
+                    // SAFETY: AVX2 (V); layer colouring as above.
+                    unsafe { deviator_force_avx2(np, &st, &off, &s, pt, v) };
+                    continue;
+                }
                 // rows of the symmetric deviator (Voigt xx yy zz xy yz zx)
                 let sm = [[s[0], s[3], s[5]], [s[3], s[1], s[4]], [s[5], s[4], s[2]]];
                 for k in 0..8 {
@@ -698,7 +762,7 @@ pub fn flip_velocities(g: &Grid, parts: &mut Particles, n: &Nodes, dt: f64, pic:
 /// use the same ū), so total energy stays exact. Needs `update_nodes` (mk = M) and
 /// `flip_velocities` first.
 pub fn musl_floored_nodes(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes) {
-    if !n.clip.par_iter().any(|&c| c & FLOORED != 0) {
+    if !n.floored {
         return;
     }
     let open = |c: u8, a: usize| c & FLOORED != 0 && c & (1u8 << a) == 0;
@@ -779,6 +843,221 @@ pub struct DeviatorCall<'a> {
     pub hook: &'a dyn DeviatorUpdate,
 }
 
+/// Sums over the 8 corners of a particle's stencil in the main step, each in corner order:
+/// grid velocity u^{n+1}, power w, acceleration, and the gradients L of u^{n+1} and L̄ of ū
+/// (as `gradient`; with `full` false only their diagonals, the rest zero).
+#[derive(Clone, Copy)]
+struct CornerSums {
+    ug: [f64; 3],
+    w: f64,
+    acc: [f64; 3],
+    l: [[f64; 3]; 3],
+    lb: [[f64; 3]; 3],
+}
+
+/// [`CornerSums`] in scalar code.
+#[inline(always)]
+fn corner_sums_scalar(v: &[Node], st: &Stencil, off: &[usize; 8], full: bool) -> CornerSums {
+    let mut ug = [0.0; 3];
+    let mut w = 0.0;
+    let mut acc = [0.0; 3];
+    let (mut ld, mut lbd) = ([0.0; 3], [0.0; 3]);
+    for k in 0..8 {
+        // SAFETY: the stencil's cell is clamped into the grid, so its corner nodes exist.
+        let nd = unsafe { v.get_unchecked(st.base + off[k]) };
+        let s = st.s[k];
+        for a in 0..3 {
+            ug[a] += s * nd.p[a];
+        }
+        w += s * nd.m;
+        for a in 0..3 {
+            acc[a] += s * nd.f[a];
+        }
+        for d in 0..3 {
+            ld[d] += nd.p[d] * st.gs[k][d];
+            lbd[d] += nd.ub[d] * st.gs[k][d];
+        }
+    }
+    let (l, lb) = if full {
+        (gradient(st, off, v, |nd| nd.p), gradient(st, off, v, |nd| nd.ub))
+    } else {
+        let diag = |x: [f64; 3]| [[x[0], 0.0, 0.0], [0.0, x[1], 0.0], [0.0, 0.0, x[2]]];
+        (diag(ld), diag(lbd))
+    };
+    CornerSums { ug, w, acc, l, lb }
+}
+
+/// [`CornerSums`] with 4-wide AVX2 vectors: one lane per component, so every sum is the
+/// scalar one (same products, same order, no fused multiply-add), bit for bit. Loads
+/// (p, m), (m, f) and (ub, mk) of a node as four consecutive f64 (`Node` is `repr(C)`).
+///
+/// # Safety
+/// The CPU has AVX2; the stencil's corner nodes lie in `v`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn corner_sums_avx2(v: &[Node], st: &Stencil, off: &[usize; 8], full: bool) -> CornerSums {
+    use std::arch::x86_64::*;
+    let z = _mm256_setzero_pd();
+    // lanes: (ug0, ug1, ug2, w), (w, acc0, acc1, acc2), diagonals of L and L̄, rows of L, L̄
+    let (mut ugw, mut wacc, mut ld, mut lbd) = (z, z, z, z);
+    let (mut l, mut lb) = ([z; 3], [z; 3]);
+    for k in 0..8 {
+        let nd = v.as_ptr().add(st.base + off[k]) as *const f64;
+        let u = _mm256_loadu_pd(nd);
+        let pm = _mm256_loadu_pd(nd.add(4));
+        let mf = _mm256_loadu_pd(nd.add(7));
+        let s = _mm256_set1_pd(st.s[k]);
+        let gk = st.gs[k];
+        let gv = _mm256_set_pd(0.0, gk[2], gk[1], gk[0]);
+        ugw = _mm256_add_pd(ugw, _mm256_mul_pd(s, pm));
+        wacc = _mm256_add_pd(wacc, _mm256_mul_pd(s, mf));
+        if full {
+            for i in 0..3 {
+                l[i] = _mm256_add_pd(l[i], _mm256_mul_pd(_mm256_set1_pd(*nd.add(4 + i)), gv));
+                lb[i] = _mm256_add_pd(lb[i], _mm256_mul_pd(_mm256_set1_pd(*nd.add(i)), gv));
+            }
+        } else {
+            ld = _mm256_add_pd(ld, _mm256_mul_pd(pm, gv));
+            lbd = _mm256_add_pd(lbd, _mm256_mul_pd(u, gv));
+        }
+    }
+    let get = |x: __m256d| {
+        let mut o = [0.0; 4];
+        _mm256_storeu_pd(o.as_mut_ptr(), x);
+        o
+    };
+    let (a, b) = (get(ugw), get(wacc));
+    let (l, lb) = if full {
+        let rows = |r: [__m256d; 3]| {
+            let (r0, r1, r2) = (get(r[0]), get(r[1]), get(r[2]));
+            [[r0[0], r0[1], r0[2]], [r1[0], r1[1], r1[2]], [r2[0], r2[1], r2[2]]]
+        };
+        (rows(l), rows(lb))
+    } else {
+        let diag = |x: [f64; 4]| [[x[0], 0.0, 0.0], [0.0, x[1], 0.0], [0.0, 0.0, x[2]]];
+        (diag(get(ld)), diag(get(lbd)))
+    };
+    CornerSums { ug: [a[0], a[1], a[2]], w: a[3], acc: [b[1], b[2], b[3]], l, lb }
+}
+
+/// What a chunk of the main step reads and the particle fields it writes.
+#[derive(Clone, Copy)]
+struct MainCtx<'a> {
+    g: &'a Grid,
+    off: [usize; 8],
+    inv: [f64; 3],
+    len: usize,
+    v: &'a [Node],
+    x: [SyncPtr; 3],
+    h: [SyncPtr; 3],
+    rho: SyncPtr,
+    e: SyncPtr,
+    up: [SyncPtr; 3],
+    pr: &'a [f64],
+    temp: &'a [f64],
+    mats: &'a [u16],
+    dev: Option<([SyncPtr; 6], SyncPtr)>,
+    q: &'a [f64],
+    dt: f64,
+    hook: Option<&'a dyn DeviatorUpdate>,
+    flip: Option<f64>,
+}
+
+/// [`main_chunk_impl`] with the scalar corner sums.
+fn main_chunk(cx: &MainCtx<'_>, c: usize) -> Option<Violation> {
+    main_chunk_impl::<false>(cx, c)
+}
+
+/// [`main_chunk_impl`] with the AVX2 corner sums (same bits).
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn main_chunk_avx2(cx: &MainCtx<'_>, c: usize) -> Option<Violation> {
+    main_chunk_impl::<true>(cx, c)
+}
+
+/// The particles of chunk `c` (`CHUNK` of them) of [`main_step`]; `V`: AVX2 corner sums
+/// (only from `main_chunk_avx2`). Returns the chunk's first violation.
+#[inline(always)]
+fn main_chunk_impl<const V: bool>(cx: &MainCtx<'_>, c: usize) -> Option<Violation> {
+    let MainCtx { g, off, inv, len, v, x, h, rho, e, up, pr, temp, mats, dev, q, dt, hook, flip } = *cx;
+    let mut first: Option<Violation> = None;
+    for i in c * CHUNK..((c + 1) * CHUNK).min(len) {
+        // SAFETY: every particle index belongs to exactly one chunk.
+        unsafe {
+            let xc = [x[0].get(i), x[1].get(i), x[2].get(i)];
+            let st = stencil_inv(g, &inv, xc);
+            debug_assert!(st.base + off[7] < v.len());
+            // one walk over the 8 corners for every sum (each in corner order, L and L̄
+            // as in `gradient`, bit for bit); without a deviator only their diagonals
+            #[cfg(target_arch = "x86_64")]
+            let cs = if V { corner_sums_avx2(v, &st, &off, dev.is_some()) } else { corner_sums_scalar(v, &st, &off, dev.is_some()) };
+            #[cfg(not(target_arch = "x86_64"))]
+            let cs = corner_sums_scalar(v, &st, &off, dev.is_some());
+            let CornerSums { ug, w, acc, l, lb } = cs;
+            if let Some(pic) = flip {
+                for a in 0..3 {
+                    let fl = up[a].get(i) + dt * acc[a];
+                    up[a].set(i, (1.0 - pic) * fl + pic * ug[a]);
+                }
+            }
+            let r0 = rho.get(i);
+            let ptot = pr[i] + q[i];
+            // stress work σ:L̄ with σ = s − (p+q) I
+            let mut work = -ptot * (lb[0][0] + lb[1][1] + lb[2][2]);
+            let mut sdev = [0.0; 6];
+            if let Some((sp, _)) = dev {
+                for k in 0..6 {
+                    sdev[k] = sp[k].get(i);
+                }
+                work += sdev[0] * lb[0][0] + sdev[1] * lb[1][1] + sdev[2] * lb[2][2]
+                    + sdev[3] * (lb[0][1] + lb[1][0])
+                    + sdev[4] * (lb[1][2] + lb[2][1])
+                    + sdev[5] * (lb[2][0] + lb[0][2]);
+            }
+            let en = e.get(i) + dt * (work / r0 + w);
+            e.set(i, en);
+            for a in 0..3 {
+                x[a].set(i, xc[a] + dt * ug[a]);
+            }
+            let div = l[0][0] + l[1][1] + l[2][2];
+            let jac = 1.0 + dt * div;
+            let sx = [1.0 + dt * l[0][0], 1.0 + dt * l[1][1], 1.0 + dt * l[2][2]];
+            let prod = sx[0] * sx[1] * sx[2];
+            if !(jac > 0.0) || !(prod > 0.0) || !en.is_finite() {
+                if first.is_none() {
+                    first = Some(Violation {
+                        particle: i,
+                        what: format!("inadmissible step: 1 + dt div u = {jac:.3e}, e = {en:.3e}"),
+                    });
+                }
+                continue;
+            }
+            rho.set(i, r0 / jac);
+            // sizes follow the strain rate; the last one takes the exact volume
+            // V (1 + Δt ∇·u), consistent with the density update
+            let (h0, h1, h2) = (h[0].get(i), h[1].get(i), h[2].get(i));
+            let (n0, n1) = (h0 * sx[0], h1 * sx[1]);
+            h[0].set(i, n0);
+            h[1].set(i, n1);
+            h[2].set(i, h0 * h1 * h2 * jac / (n0 * n1));
+            if let (Some((sp, ep)), Some(hk)) = (dev, hook) {
+                let mut epi = ep.get(i);
+                let wp = hk.update(mats[i], &mut sdev, &mut epi, &l, dt, r0 / jac, pr[i], temp[i]);
+                let _ = wp; // plastic work is already part of σ:L̄ (total energy)
+                for k in 0..6 {
+                    sp[k].set(i, sdev[k]);
+                }
+                ep.set(i, epi);
+            }
+        }
+    }
+    first
+}
+
 /// Pass 3c (main step, after `flip_velocities` and `musl_floored_nodes`): positions, sizes,
 /// density and total energy; optional deviator update with L = ∇u^{n+1}. With `flip` =
 /// Some(pic) it also does `flip_velocities` in the same pass (same arithmetic; valid when
@@ -786,127 +1065,44 @@ pub struct DeviatorCall<'a> {
 /// Returns the first violation (lowest particle index) if any.
 #[allow(clippy::too_many_arguments)]
 pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64, hook: Option<&dyn DeviatorUpdate>, flip: Option<f64>) -> Option<Violation> {
-    let off = corner_offsets(g);
-    let inv = [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]];
     let len = parts.len();
-    let v = &n.v;
-    let x: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.x[a].as_mut_ptr()));
-    let h: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.h[a].as_mut_ptr()));
-    let rho = SyncPtr(parts.rho.as_mut_ptr());
-    let e = SyncPtr(parts.e.as_mut_ptr());
-    let up: [SyncPtr; 3] = std::array::from_fn(|a| SyncPtr(parts.u[a].as_mut_ptr()));
-    let pr = &parts.p;
-    let temp = &parts.temperature;
-    let mats = &parts.material;
-    let dev: Option<([SyncPtr; 6], SyncPtr)> = parts
-        .strength
-        .as_mut()
-        .map(|s| (std::array::from_fn(|k| SyncPtr(s.s[k].as_mut_ptr())), SyncPtr(s.eps_p.as_mut_ptr())));
-    let bad: Option<Violation> = (0..len.div_ceil(CHUNK))
+    let cx = MainCtx {
+        g,
+        off: corner_offsets(g),
+        inv: [1.0 / g.dx[0], 1.0 / g.dx[1], 1.0 / g.dx[2]],
+        len,
+        v: &n.v,
+        x: std::array::from_fn(|a| SyncPtr(parts.x[a].as_mut_ptr())),
+        h: std::array::from_fn(|a| SyncPtr(parts.h[a].as_mut_ptr())),
+        rho: SyncPtr(parts.rho.as_mut_ptr()),
+        e: SyncPtr(parts.e.as_mut_ptr()),
+        up: std::array::from_fn(|a| SyncPtr(parts.u[a].as_mut_ptr())),
+        pr: &parts.p,
+        temp: &parts.temperature,
+        mats: &parts.material,
+        dev: parts.strength.as_mut().map(|s| (std::array::from_fn(|k| SyncPtr(s.s[k].as_mut_ptr())), SyncPtr(s.eps_p.as_mut_ptr()))),
+        q,
+        dt,
+        hook,
+        flip,
+    };
+    let avx2 = use_avx2();
+    (0..len.div_ceil(CHUNK))
         .into_par_iter()
         .map(|c| {
-            let mut first: Option<Violation> = None;
-            for i in c * CHUNK..((c + 1) * CHUNK).min(len) {
-                // SAFETY: every particle index belongs to exactly one chunk.
-                unsafe {
-                    let xc = [x[0].get(i), x[1].get(i), x[2].get(i)];
-                    let st = stencil_inv(g, &inv, xc);
-                    debug_assert!(st.base + off[7] < v.len());
-                    // one walk over the 8 corners for every sum (each in corner order, the
-                    // diagonals of L and L̄ as in `gradient`, bit for bit); without a
-                    // deviator only those diagonals are used
-                    let mut ug = [0.0; 3];
-                    let mut w = 0.0;
-                    let mut acc = [0.0; 3];
-                    let (mut ld, mut lbd) = ([0.0; 3], [0.0; 3]);
-                    for k in 0..8 {
-                        // SAFETY: the stencil's cell is clamped into the grid, so its corner
-                        // nodes exist.
-                        let nd = v.get_unchecked(st.base + off[k]);
-                        let s = st.s[k];
-                        for a in 0..3 {
-                            ug[a] += s * nd.p[a];
-                        }
-                        w += s * nd.m;
-                        for a in 0..3 {
-                            acc[a] += s * nd.f[a];
-                        }
-                        for d in 0..3 {
-                            ld[d] += nd.p[d] * st.gs[k][d];
-                            lbd[d] += nd.ub[d] * st.gs[k][d];
-                        }
-                    }
-                    if let Some(pic) = flip {
-                        for a in 0..3 {
-                            let fl = up[a].get(i) + dt * acc[a];
-                            up[a].set(i, (1.0 - pic) * fl + pic * ug[a]);
-                        }
-                    }
-                    let (l, lb) = if dev.is_some() {
-                        (gradient(&st, &off, v, |nd| nd.p), gradient(&st, &off, v, |nd| nd.ub))
-                    } else {
-                        let diag = |x: [f64; 3]| [[x[0], 0.0, 0.0], [0.0, x[1], 0.0], [0.0, 0.0, x[2]]];
-                        (diag(ld), diag(lbd))
-                    };
-                    let r0 = rho.get(i);
-                    let ptot = pr[i] + q[i];
-                    // stress work σ:L̄ with σ = s − (p+q) I
-                    let mut work = -ptot * (lb[0][0] + lb[1][1] + lb[2][2]);
-                    let mut sdev = [0.0; 6];
-                    if let Some((sp, _)) = &dev {
-                        for k in 0..6 {
-                            sdev[k] = sp[k].get(i);
-                        }
-                        work += sdev[0] * lb[0][0] + sdev[1] * lb[1][1] + sdev[2] * lb[2][2]
-                            + sdev[3] * (lb[0][1] + lb[1][0])
-                            + sdev[4] * (lb[1][2] + lb[2][1])
-                            + sdev[5] * (lb[2][0] + lb[0][2]);
-                    }
-                    let en = e.get(i) + dt * (work / r0 + w);
-                    e.set(i, en);
-                    for a in 0..3 {
-                        x[a].set(i, xc[a] + dt * ug[a]);
-                    }
-                    let div = l[0][0] + l[1][1] + l[2][2];
-                    let jac = 1.0 + dt * div;
-                    let sx = [1.0 + dt * l[0][0], 1.0 + dt * l[1][1], 1.0 + dt * l[2][2]];
-                    let prod = sx[0] * sx[1] * sx[2];
-                    if !(jac > 0.0) || !(prod > 0.0) || !en.is_finite() {
-                        if first.is_none() {
-                            first = Some(Violation {
-                                particle: i,
-                                what: format!("inadmissible step: 1 + dt div u = {jac:.3e}, e = {en:.3e}"),
-                            });
-                        }
-                        continue;
-                    }
-                    rho.set(i, r0 / jac);
-                    // sizes follow the strain rate; the last one takes the exact volume
-                    // V (1 + Δt ∇·u), consistent with the density update
-                    let (h0, h1, h2) = (h[0].get(i), h[1].get(i), h[2].get(i));
-                    let (n0, n1) = (h0 * sx[0], h1 * sx[1]);
-                    h[0].set(i, n0);
-                    h[1].set(i, n1);
-                    h[2].set(i, h0 * h1 * h2 * jac / (n0 * n1));
-                    if let (Some((sp, ep)), Some(hk)) = (&dev, hook) {
-                        let mut epi = ep.get(i);
-                        let wp = hk.update(mats[i], &mut sdev, &mut epi, &l, dt, r0 / jac, pr[i], temp[i]);
-                        let _ = wp; // plastic work is already part of σ:L̄ (total energy)
-                        for k in 0..6 {
-                            sp[k].set(i, sdev[k]);
-                        }
-                        ep.set(i, epi);
-                    }
-                }
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { main_chunk_avx2(&cx, c) };
             }
-            first
+            let _ = avx2;
+            main_chunk(&cx, c)
         })
         .reduce(|| None, |a, b| match (a, b) {
             (Some(a), Some(b)) => Some(if a.particle <= b.particle { a } else { b }),
             (a, None) => a,
             (None, b) => b,
-        });
-    bad
+        })
 }
 
 /// Evaluate the EOS for every particle: p, c, T from (ρ, e − u²/2), with floors applied

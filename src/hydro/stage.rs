@@ -240,7 +240,7 @@ impl HydroStage {
         let r = if let Some(c) = self.carried.as_mut() {
             c.keep_new_velocities(n);
             main_step(grid, parts, n, &self.q, dt, hook, None)
-        } else if n.clip.par_iter().any(|&c| c & FLOORED != 0) {
+        } else if n.floored {
             flip_velocities(grid, parts, n, dt, pic);
             musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
             main_step(grid, parts, n, &self.q, dt, hook, None)
