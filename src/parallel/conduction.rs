@@ -32,7 +32,7 @@ use super::{any, block_range, Comm};
 use crate::grid::Grid;
 use crate::material::Material;
 use crate::thermal::adi::slab::{slab_extrapolate, slab_surface_g, SlabIterate};
-use crate::thermal::adi::{BoundaryCondition, Conduction, StepInfo, ThermalParams};
+use crate::thermal::adi::{BoundaryCondition, Conduction, PicardControl, StepInfo, ThermalParams};
 use crate::thermal::{check_cells, VACUUM};
 use rayon::prelude::*;
 use std::ops::Range;
@@ -251,8 +251,7 @@ impl SlabConduction {
         let maxit = if linear { 1 } else { self.params.max_iterations };
         let mut info = StepInfo::default();
         let mut loss = 0.0;
-        let mut omega = 1.0f64;
-        let mut prev_change = f64::INFINITY;
+        let mut picard = PicardControl::new(maxit, self.params.picard_tol);
         let mut relax = None;
         for it in 1..=maxit {
             let first = it == 1;
@@ -303,19 +302,9 @@ impl SlabConduction {
             if !change.is_finite() {
                 return Err(format!("thermal step produced a non-finite temperature (dt = {dt:e} s)"));
             }
-            if linear || change < self.params.picard_tol || maxit == 1 {
+            relax = picard.after_pass(it, change, linear, dt)?;
+            if relax.is_none() {
                 break;
-            }
-            if change > 0.7 * prev_change {
-                omega = (0.5 * omega).max(0.125);
-            }
-            prev_change = change;
-            relax = Some(omega);
-            if it == maxit {
-                return Err(format!(
-                    "thermal Picard iteration did not converge in {maxit} passes (last change {change:.3e} K > {:.1e} K) at dt = {dt:e} s: retry with a smaller step",
-                    self.params.picard_tol
-                ));
             }
         }
         let (lo, hi, dh) = self.accept_range();

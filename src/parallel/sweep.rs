@@ -350,39 +350,8 @@ impl Batch {
                 }
                 mtx[at(s, q)] = rhs;
             }
-            // Gaussian elimination with partial pivoting (`tridiag::interface_solve`)
-            for col in 0..q {
-                let mut piv = col;
-                for r in col + 1..q {
-                    if mtx[at(r, col)].abs() > mtx[at(piv, col)].abs() {
-                        piv = r;
-                    }
-                }
-                if mtx[at(piv, col)] == 0.0 {
-                    return Err("distributed sweep: singular interface system".into());
-                }
-                if piv != col {
-                    for k in 0..=q {
-                        mtx.swap(at(piv, k), at(col, k));
-                    }
-                }
-                for r in col + 1..q {
-                    let f = mtx[at(r, col)] / mtx[at(col, col)];
-                    if f != 0.0 {
-                        for k in col..=q {
-                            mtx[at(r, k)] -= f * mtx[at(col, k)];
-                        }
-                    }
-                }
-            }
             let xs = &mut self.xs;
-            for r in (0..q).rev() {
-                let mut s = mtx[at(r, q)];
-                for k in r + 1..q {
-                    s -= mtx[at(r, k)] * xs[k];
-                }
-                xs[r] = s / mtx[at(r, r)];
-            }
+            tridiag::dense_solve(mtx, q, xs).map_err(|e| format!("distributed sweep: {e}"))?;
             self.xl[l] = if self.r > 0 { xs[self.r - 1] } else { 0.0 };
             self.xr[l] = if self.r < q { xs[self.r] } else { 0.0 };
         }

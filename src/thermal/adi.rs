@@ -1779,16 +1779,7 @@ impl Conduction {
         self.prepare_props(materials)?;
         let radiative = self.params.surface.is_radiative() || self.params.domain.iter().any(|b| b.is_radiative());
         let nmat = materials.len();
-        let pl = self.grid.n[0] * self.grid.n[1];
-        // the materials per plane (one material, vacuum, non-linear, unchanged)
-        {
-            let lin: Vec<bool> = self.props.iter().map(|q| q.k.is_const() && q.cp.is_const()).collect();
-            let fast: Vec<bool> = self.props.iter().map(|q| q.k.uniform().is_some() && q.cp.uniform().is_some()).collect();
-            self.plane_info
-                .par_iter_mut()
-                .zip(mat.par_chunks(pl).zip(self.last_mat.par_chunks(pl)))
-                .for_each(|(info, (m, lm))| *info = classify_plane(m, lm, &lin, &fast));
-        }
+        self.classify_planes(mat);
         let infos = &self.plane_info;
         if infos.iter().any(|i| i.bad_index) {
             check_cells(nc, t, rho, mat, nmat)?;
@@ -1811,8 +1802,7 @@ impl Conduction {
         let single = maxit == 1;
         let mut info = StepInfo::default();
         let mut loss = 0.0;
-        let mut omega = 1.0f64;
-        let mut prev_change = f64::INFINITY;
+        let mut picard = PicardControl::new(maxit, self.params.picard_tol);
         let mut relax = None;
         let vol = self.grid.cell_volume();
         for it in 1..=maxit {
@@ -1858,19 +1848,9 @@ impl Conduction {
             }
             // accepted: the last pass itself (its coefficients close the energy balance);
             // otherwise the next iterate, under-relaxed when the change stopped shrinking
-            if linear || change < self.params.picard_tol || maxit == 1 {
+            relax = picard.after_pass(it, change, linear, dt)?;
+            if relax.is_none() {
                 break;
-            }
-            if change > 0.7 * prev_change {
-                omega = (0.5 * omega).max(0.125);
-            }
-            prev_change = change;
-            relax = Some(omega);
-            if it == maxit {
-                return Err(format!(
-                    "thermal Picard iteration did not converge in {maxit} passes (last change {change:.3e} K > {:.1e} K) at dt = {dt:e} s: retry with a smaller step",
-                    self.params.picard_tol
-                ));
             }
         }
         let (tmin, tmax, dh) = if single {
@@ -1906,6 +1886,18 @@ impl Conduction {
                 }
                 lm.copy_from_slice(m);
             });
+    }
+
+    /// The materials of every plane (one material, vacuum, non-linear, unchanged since
+    /// the last step) into `plane_info`; the property tables must be prepared.
+    pub(crate) fn classify_planes(&mut self, mat: &[u16]) {
+        let pl = self.grid.n[0] * self.grid.n[1];
+        let lin: Vec<bool> = self.props.iter().map(|q| q.k.is_const() && q.cp.is_const()).collect();
+        let fast: Vec<bool> = self.props.iter().map(|q| q.k.uniform().is_some() && q.cp.uniform().is_some()).collect();
+        self.plane_info
+            .par_iter_mut()
+            .zip(mat.par_chunks(pl).zip(self.last_mat.par_chunks(pl)))
+            .for_each(|(info, (m, lm))| *info = classify_plane(m, lm, &lin, &fast));
     }
 
     /// The next Picard iterate, moved towards the last pass's result: guess += ω (w − guess).
@@ -2127,4 +2119,42 @@ pub fn explicit_dt_limit(grid: &Grid, t: &[f64], rho: &[f64], mat: &[u16], mater
         }
     }
     Ok(lim)
+}
+
+/// The stop rule and under-relaxation of the Picard iteration on k(T), ρCp(T) (shared by
+/// the serial step and `parallel::conduction`): a pass is accepted when the problem is
+/// linear, when its largest change is below `tol` (K) or when only one pass is allowed;
+/// otherwise the next iterate is under-relaxed, ω halved (down to 1/8) each time the
+/// change fails to shrink below 0.7 of the last one.
+pub(crate) struct PicardControl {
+    maxit: usize,
+    tol: f64,
+    omega: f64,
+    prev_change: f64,
+}
+
+impl PicardControl {
+    pub(crate) fn new(maxit: usize, tol: f64) -> Self {
+        PicardControl { maxit, tol, omega: 1.0, prev_change: f64::INFINITY }
+    }
+
+    /// After pass `it` (1-based) with largest change `change` (K): `None` accepts the
+    /// pass, `Some(ω)` asks for another pass relaxed by ω; an error when `maxit` passes
+    /// did not converge (`dt` in s, for the message).
+    pub(crate) fn after_pass(&mut self, it: usize, change: f64, linear: bool, dt: f64) -> Result<Option<f64>, String> {
+        if linear || change < self.tol || self.maxit == 1 {
+            return Ok(None);
+        }
+        if change > 0.7 * self.prev_change {
+            self.omega = (0.5 * self.omega).max(0.125);
+        }
+        self.prev_change = change;
+        if it == self.maxit {
+            return Err(format!(
+                "thermal Picard iteration did not converge in {} passes (last change {change:.3e} K > {:.1e} K) at dt = {dt:e} s: retry with a smaller step",
+                self.maxit, self.tol
+            ));
+        }
+        Ok(Some(self.omega))
+    }
 }

@@ -236,7 +236,16 @@ pub fn interface_solve(a: &[f64], b: &[f64], c: &[f64], d: &[f64], segs: &[Segme
         }
         mtx[at(s, q)] = rhs;
     }
-    // Gaussian elimination with partial pivoting
+    let mut xs = vec![0.0; q];
+    dense_solve(&mut mtx, q, &mut xs).map_err(|e| format!("partitioned sweep: {e}"))?;
+    Ok(xs)
+}
+
+/// Solve the dense q × q system stored row-major with its right-hand side as column q
+/// (`mtx[r (q+1) + col]`) by Gaussian elimination with partial pivoting, into `xs[..q]`.
+/// The interface system of the partitioned sweep (one unknown per segment border).
+pub fn dense_solve(mtx: &mut [f64], q: usize, xs: &mut [f64]) -> Result<(), String> {
+    let at = |r: usize, col: usize| r * (q + 1) + col;
     for col in 0..q {
         let mut piv = col;
         for r in col + 1..q {
@@ -245,7 +254,7 @@ pub fn interface_solve(a: &[f64], b: &[f64], c: &[f64], d: &[f64], segs: &[Segme
             }
         }
         if mtx[at(piv, col)] == 0.0 {
-            return Err("partitioned sweep: singular interface system".into());
+            return Err("singular interface system".into());
         }
         if piv != col {
             for k in 0..=q {
@@ -261,7 +270,6 @@ pub fn interface_solve(a: &[f64], b: &[f64], c: &[f64], d: &[f64], segs: &[Segme
             }
         }
     }
-    let mut xs = vec![0.0; q];
     for r in (0..q).rev() {
         let mut s = mtx[at(r, q)];
         for k in r + 1..q {
@@ -269,7 +277,7 @@ pub fn interface_solve(a: &[f64], b: &[f64], c: &[f64], d: &[f64], segs: &[Segme
         }
         xs[r] = s / mtx[at(r, r)];
     }
-    Ok(xs)
+    Ok(())
 }
 
 /// Phase 3 (per segment, independent): back substitution of the interior rows and the

@@ -7,9 +7,8 @@
 //! this module lends it. Accessors only: the arithmetic is the serial solver's, so the
 //! x and y sweeps give its bits.
 
-use super::{classify_plane, extrapolate, surface_g, Conduction, Source, ThermalProps};
+use super::{extrapolate, surface_g, Conduction, Source, ThermalProps};
 use crate::material::Material;
-use rayon::prelude::*;
 use std::ops::Range;
 
 /// Where a pass takes its iterate, as in the serial step: the start field Tⁿ, the
@@ -60,13 +59,7 @@ impl Conduction {
     /// step's start); the aggregates over `planes`.
     pub(crate) fn slab_classify(&mut self, mat: &[u16], materials: &[Material], planes: Range<usize>) -> Result<SlabPlanes, String> {
         self.prepare_props(materials)?;
-        let pl = self.grid.n[0] * self.grid.n[1];
-        let lin: Vec<bool> = self.props.iter().map(|q| q.k.is_const() && q.cp.is_const()).collect();
-        let fast: Vec<bool> = self.props.iter().map(|q| q.k.uniform().is_some() && q.cp.uniform().is_some()).collect();
-        self.plane_info
-            .par_iter_mut()
-            .zip(mat.par_chunks(pl).zip(self.last_mat.par_chunks(pl)))
-            .for_each(|(info, (m, lm))| *info = classify_plane(m, lm, &lin, &fast));
+        self.classify_planes(mat);
         let mut s = SlabPlanes { same_mat: true, ..SlabPlanes::default() };
         for i in &self.plane_info[planes] {
             s.bad_index |= i.bad_index;
