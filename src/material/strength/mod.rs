@@ -126,6 +126,30 @@ impl StrengthModel {
         }
     }
 
+    /// G and the yield function of one update with the state-dependent factor evaluated
+    /// once: Steinberg–Guinan's p–T factor (a cube root) is shared by G and by every Y the
+    /// radial return evaluates (the same products as [`Self::shear_modulus`] and
+    /// [`Self::yield_strength`], so the same bits); the other models as they are.
+    #[inline]
+    fn frozen(&self, rho: f64, p: f64, t: f64) -> (f64, f64) {
+        match self {
+            StrengthModel::SteinbergGuinan(m) => {
+                let fac = m.factor(rho, p, t);
+                (m.g0 * fac, fac)
+            }
+            _ => (self.shear_modulus(rho, p, t), 0.0),
+        }
+    }
+
+    /// [`Self::yield_strength`] with the factor of [`Self::frozen`].
+    #[inline]
+    fn yield_frozen(&self, fac: f64, eps_p: f64, rho: f64, p: f64, t: f64, strain_rate: f64) -> f64 {
+        match self {
+            StrengthModel::SteinbergGuinan(m) => m.hardened(eps_p) * fac,
+            _ => self.yield_strength(eps_p, rho, p, t, strain_rate),
+        }
+    }
+
     /// Whether Y depends on the plastic strain (the radial return then solves for Δεp).
     #[inline]
     fn hardens(&self) -> bool {
@@ -151,7 +175,7 @@ impl StrengthModel {
     #[inline]
     pub fn update(&self, s: &mut [f64; 6], eps_p: &mut f64, l: &[[f64; 3]; 3], dt: f64, rho: f64, p: f64, t: f64) -> f64 {
         let (d, rate) = tensor::deviatoric_rate(l);
-        let g = self.shear_modulus(rho, p, t);
+        let (g, fac) = self.frozen(rho, p, t);
         if !(g > 0.0) {
             *s = [0.0; 6];
             return 0.0;
@@ -162,7 +186,7 @@ impl StrengthModel {
             s[i] += k * d[i];
         }
         let jj = tensor::ddot(s);
-        let y_n = self.yield_strength(*eps_p, rho, p, t, rate);
+        let y_n = self.yield_frozen(fac, *eps_p, rho, p, t, rate);
         if jj <= 2.0 / 3.0 * y_n * y_n {
             return 0.0;
         }
@@ -174,7 +198,7 @@ impl StrengthModel {
             return 0.0;
         }
         let (dep, y_new) = if self.hardens() {
-            self.return_hardening(svm, g, *eps_p, y_n, rho, p, t, rate)
+            self.return_hardening(svm, g, fac, *eps_p, y_n, rho, p, t, rate)
         } else {
             ((svm - y_n) / (3.0 * g), y_n)
         };
@@ -190,8 +214,8 @@ impl StrengthModel {
     /// a single root) by the Illinois variant of regula falsi, to 1e-12 relative in Y.
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn return_hardening(&self, svm: f64, g: f64, eps_p: f64, y_n: f64, rho: f64, p: f64, t: f64, rate: f64) -> (f64, f64) {
-        let f = |dl: f64| svm - 3.0 * g * dl - self.yield_strength(eps_p + dl, rho, p, t, rate);
+    fn return_hardening(&self, svm: f64, g: f64, fac: f64, eps_p: f64, y_n: f64, rho: f64, p: f64, t: f64, rate: f64) -> (f64, f64) {
+        let f = |dl: f64| svm - 3.0 * g * dl - self.yield_frozen(fac, eps_p + dl, rho, p, t, rate);
         let (mut a, mut fa) = (0.0, svm - y_n);
         let mut b = (svm - y_n) / (3.0 * g);
         let mut fb = f(b);

@@ -55,7 +55,11 @@ impl SteinbergGuinan {
     /// Y(εp, ρ, p, T) (Pa).
     #[inline]
     pub fn yield_strength(&self, eps_p: f64, rho: f64, p: f64, t: f64) -> f64 {
-        let hard = (self.y0 * (1.0 + self.beta * eps_p.max(0.0)).powf(self.n)).min(self.y_max);
-        hard * self.factor(rho, p, t)
+        self.hardened(eps_p) * self.factor(rho, p, t)
+    }
+    /// The work-hardened Y0 [1 + β εp]^n ≤ Ymax (Pa).
+    #[inline]
+    pub fn hardened(&self, eps_p: f64) -> f64 {
+        (self.y0 * (1.0 + self.beta * eps_p.max(0.0)).powf(self.n)).min(self.y_max)
     }
 }
