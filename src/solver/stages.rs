@@ -123,41 +123,8 @@ impl Stage for DamageStage {
     }
     fn run(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
         let p = &mut st.particles;
-        let n = p.len();
         let Some(dm) = p.damage.as_mut() else { return Ok(()) };
-        for i in 0..n {
-            let Some(k) = &self.models[p.material[i] as usize] else { continue };
-            // the flag follows the pore volume, which the remap averages by mass: a
-            // particle merged from fractured and intact pieces is fractured only when its
-            // mean porosity is critical (the remap's max-merge of the flag would spread
-            // fracture by one cell per step)
-            dm.fractured[i] = (dm.vp[i] >= k.spec.vp_crit * (1.0 - 1e-9)) as u8;
-            let mut s6 = match &p.strength {
-                Some(sf) => [sf.s[0][i], sf.s[1][i], sf.s[2][i], sf.s[3][i], sf.s[4][i], sf.s[5][i]],
-                None => [0.0; 6],
-            };
-            if dm.fractured[i] != 0 {
-                // a fractured particle carries no tension
-                let mut pr = p.p[i];
-                if kanel_1996::relax_fractured(&mut s6, &mut pr) {
-                    p.p[i] = pr;
-                }
-            } else if !self.pseudo_time {
-                let sigma = kanel_1996::mean_tension(&s6, p.p[i]);
-                let newly = k.step(&mut dm.vp[i], &mut dm.sigma_max[i], &mut dm.fractured[i], sigma, dt);
-                if newly {
-                    let mut pr = p.p[i];
-                    kanel_1996::relax_fractured(&mut s6, &mut pr);
-                    p.p[i] = pr;
-                }
-            }
-            if let Some(sf) = p.strength.as_mut() {
-                for c in 0..6 {
-                    sf.s[c][i] = s6[c];
-                }
-            }
-        }
-        Ok(())
+        kanel_1996::damage_pass(&self.models, self.pseudo_time, &p.material, &mut p.p, p.strength.as_mut().map(|s| &mut s.s), dm, dt).map_err(StageError::Fatal)
     }
 }
 

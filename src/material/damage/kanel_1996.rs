@@ -256,6 +256,86 @@ impl Kanel {
     }
 }
 
+/// Particles per task of [`damage_pass`] (fixed chunks: the same work split on any
+/// thread count).
+const CHUNK: usize = 4096;
+
+/// Raw pointer shared across the chunks of [`damage_pass`] (disjoint indices).
+#[derive(Clone, Copy)]
+struct Ptr(*mut f64);
+unsafe impl Send for Ptr {}
+unsafe impl Sync for Ptr {}
+
+/// The damage step of every particle (`solver::stages::DamageStage`), in parallel over
+/// fixed chunks; each particle is independent, so the bits do not depend on the thread
+/// count. A particle of a material without a model (`models[material]` None) is left
+/// alone. Otherwise its fractured flag follows its pore volume (V_p ≥ V_p,crit, to 1e-9
+/// relative: the remap averages V_p by mass, so a particle merged from fractured and
+/// intact pieces is fractured only when its mean porosity is critical); a fractured
+/// particle carries no tension ([`relax_fractured`] on its deviator `s` and pressure
+/// `p`); an intact one grows its pores under the mean tension ([`Kanel::step`], not in
+/// `pseudo_time`, the quasi-static relaxation) and is relaxed when it fractures. `s`:
+/// the six Voigt deviator arrays (None: no strength, zero deviator). The deviator is read
+/// only for the mean tension and written only where it relaxes. Error when the arrays are
+/// shorter than `material`.
+#[allow(clippy::too_many_arguments)]
+pub fn damage_pass(
+    models: &[Option<Kanel>],
+    pseudo_time: bool,
+    material: &[u16],
+    p: &mut [f64],
+    s: Option<&mut [Vec<f64>; 6]>,
+    dm: &mut crate::particles::DamageFields,
+    dt: f64,
+) -> Result<(), String> {
+    use rayon::prelude::*;
+    let n = material.len();
+    if p.len() < n || dm.vp.len() < n || dm.sigma_max.len() < n || dm.fractured.len() < n || s.as_ref().is_some_and(|s| s.iter().any(|v| v.len() < n)) {
+        return Err(format!("damage: particle fields shorter than the {n} particles"));
+    }
+    if material.iter().any(|&m| m as usize >= models.len()) {
+        return Err("damage: a particle's material has no entry in the model list".into());
+    }
+    let sp: Option<[Ptr; 6]> = s.map(|s| std::array::from_fn(|k| Ptr(s[k].as_mut_ptr())));
+    let vcrit: Vec<f64> = models.iter().map(|k| k.as_ref().map_or(f64::INFINITY, |k| k.spec.vp_crit * (1.0 - 1e-9))).collect();
+    material
+        .par_chunks(CHUNK)
+        .zip(p[..n].par_chunks_mut(CHUNK))
+        .zip(dm.vp[..n].par_chunks_mut(CHUNK))
+        .zip(dm.sigma_max[..n].par_chunks_mut(CHUNK))
+        .zip(dm.fractured[..n].par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, ((((mat, pc), vp), smax), fr))| {
+            for j in 0..mat.len() {
+                let Some(k) = &models[mat[j] as usize] else { continue };
+                let i = c * CHUNK + j;
+                // SAFETY: i < n (checked lengths), each index in one chunk only.
+                let get = |c6: usize| sp.map_or(0.0, |a| unsafe { *a[c6].0.add(i) });
+                let relax = |pr: &mut f64| {
+                    let mut s6 = [0.0; 6];
+                    relax_fractured(&mut s6, pr);
+                    if let Some(a) = sp {
+                        for (kk, v) in s6.iter().enumerate() {
+                            // SAFETY: as above.
+                            unsafe { *a[kk].0.add(i) = *v };
+                        }
+                    }
+                };
+                fr[j] = (vp[j] >= vcrit[mat[j] as usize]) as u8;
+                if fr[j] != 0 {
+                    relax(&mut pc[j]);
+                } else if !pseudo_time {
+                    let s3 = [get(0), get(1), get(2), 0.0, 0.0, 0.0];
+                    let sigma = mean_tension(&s3, pc[j]);
+                    if k.step(&mut vp[j], &mut smax[j], &mut fr[j], sigma, dt) {
+                        relax(&mut pc[j]);
+                    }
+                }
+            }
+        });
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
