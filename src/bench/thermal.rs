@@ -44,6 +44,13 @@ pub(crate) fn process_cpu_seconds() -> Option<f64> {
     Some((ut + st) / 100.0) // USER_HZ = 100 on Linux
 }
 
+/// FNV-1a over the bits of the final field (hex): equal across builds and thread counts
+/// exactly when the temperatures are bit-identical (to compare binaries A/B).
+fn fingerprint(t: &[f64]) -> String {
+    let h = t.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3));
+    format!("{h:016x}")
+}
+
 /// Run the benchmark with `threads` rayon threads (None: the global pool).
 pub fn run(threads: Option<usize>) -> Vec<serde_json::Value> {
     let body = || -> Vec<serde_json::Value> {
@@ -101,6 +108,7 @@ pub fn run(threads: Option<usize>) -> Vec<serde_json::Value> {
                 "cpu_seconds_per_step": cpu.map(|c| c / steps as f64),
                 "cell_sweeps_per_cpu_s": cpu.map(|c| cells as f64 * 3.0 * passes as f64 / c),
                 "anchor_cell_sweeps_per_s_per_core": 250e6,
+                "t_fingerprint": fingerprint(&t),
             }));
         }
         out
