@@ -341,10 +341,7 @@ unsafe fn solve_lines<const MUL: bool, F: Finish>(
     for p in (0..n).rev() {
         let x = slm(d.add(p * ps), m);
         if p + 1 < n {
-            let c = &cp[p * m..(p + 1) * m];
-            for l in 0..m {
-                xprev[l] = x[l] - c[l] * xprev[l];
-            }
+            back_row(x, &cp[p * m..(p + 1) * m], xprev);
         } else {
             xprev.copy_from_slice(x);
         }
@@ -502,6 +499,39 @@ fn finish_row(t0: &[f64], g: &[f64], xp: &[f64], x: &mut [f64], chg: &mut [f64])
         let a = (v - g[l]).abs();
         chg[l] = if (a > chg[l]) | a.is_nan() { a } else { chg[l] };
     }
+}
+
+/// One position of the back substitution over contiguous lanes: xp := x − c xp (slice
+/// arguments, so the loop vectorises).
+#[inline(always)]
+fn back_row(x: &[f64], c: &[f64], xp: &mut [f64]) {
+    let m = xp.len();
+    let (x, c) = (&x[..m], &c[..m]);
+    for l in 0..m {
+        xp[l] = x[l] - c[l] * xp[l];
+    }
+}
+
+/// [`finish_row`] four lanes at a time with a blend for the change (the compiler's form
+/// of the select is a masked store, slow on some cores): the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn finish_row_avx2(t0: &[f64], g: &[f64], xp: &[f64], x: &mut [f64], chg: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let m = x.len();
+    let (t0, g, xp, chg) = (&t0[..m], &g[..m], &xp[..m], &mut chg[..m]);
+    let m4 = m - m % 4;
+    let sign = _mm256_set1_pd(-0.0);
+    for l in (0..m4).step_by(4) {
+        let v = _mm256_add_pd(_mm256_loadu_pd(t0.as_ptr().add(l)), _mm256_loadu_pd(xp.as_ptr().add(l)));
+        _mm256_storeu_pd(x.as_mut_ptr().add(l), v);
+        let a = _mm256_andnot_pd(sign, _mm256_sub_pd(v, _mm256_loadu_pd(g.as_ptr().add(l))));
+        let c = _mm256_loadu_pd(chg.as_ptr().add(l));
+        // (a > c) | a is NaN
+        let take = _mm256_or_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(a, c), _mm256_cmp_pd::<_CMP_UNORD_Q>(a, a));
+        _mm256_storeu_pd(chg.as_mut_ptr().add(l), _mm256_blendv_pd(c, a, take));
+    }
+    finish_row(&t0[m4..], &g[m4..], &xp[m4..], &mut x[m4..], &mut chg[m4..]);
 }
 
 /// max(a, b) where a NaN wins (f64::max drops it): a non-finite change must be seen.
@@ -1178,6 +1208,13 @@ impl Finish for ZFinish<'_> {
                     }
                     Source::Array => gl.copy_from_slice(sl(cx.guess.0.add(c0), m)),
                 }
+                #[cfg(target_arch = "x86_64")]
+                if self.avx2 {
+                    finish_row_avx2(t0, gl, xp, x, chg);
+                } else {
+                    finish_row(t0, gl, xp, x, chg);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
                 finish_row(t0, gl, xp, x, chg);
                 if cx.first {
                     slm(cx.t_old.0.add(c0), m).copy_from_slice(t0);
@@ -1406,25 +1443,30 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
     let (t0, t1, r, cap) = (&t0[..n], &t1[..n], &r[..n], &mut cap[..n]);
     let n4 = n - n % 4;
     let th = _mm256_set1_pd(theta);
+    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
     for c in (0..n4).step_by(4) {
         let a = _mm256_loadu_pd(t0.as_ptr().add(c));
         let b = _mm256_loadu_pd(t1.as_ptr().add(c));
         let d = _mm256_sub_pd(b, a);
         _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
-        let dh = _mm256_sub_pd(cu.integral4(b), cu.integral4(a));
-        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(_mm256_loadu_pd(r.as_ptr().add(c)), _mm256_div_pd(dh, d)));
-        // the tiny changes (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test, fixed here
-        let abs = |v| _mm256_andnot_pd(_mm256_set1_pd(-0.0), v);
-        let lim = _mm256_mul_pd(_mm256_set1_pd(1e-9), _mm256_add_pd(_mm256_set1_pd(1.0), abs(a)));
-        let big = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), lim));
-        if big != 0b1111 {
-            for l in 0..4 {
-                if big & (1 << l) == 0 {
-                    let c = c + l;
-                    cap[c] = r[c] * cu.at(t0[c] + 0.5 * (t1[c] - t0[c]));
-                }
+        // the chord where the change is not tiny, ρ Cp at the midpoint where it is
+        // (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test; a run of cells that do not
+        // change (a cold region) takes one lookup instead of two and the division
+        let abs = |v| _mm256_andnot_pd(sign, v);
+        let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
+        let big = _mm256_movemask_pd(bigm);
+        let rr = _mm256_loadu_pd(r.as_ptr().add(c));
+        let v = if big == 0 {
+            cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
+        } else {
+            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), cu.integral4(a)), d);
+            if big == 0b1111 {
+                chord
+            } else {
+                _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
             }
-        }
+        };
+        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
     }
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
 }

@@ -204,34 +204,33 @@ impl Uniform<'_> {
         }
     }
 
-    /// Four lanes of `locate` and the records of their intervals, transposed: (x clamped,
-    /// t, v, slope, cum). The same operations as the scalar code (max/min with the
-    /// select's NaN rule, truncation), so the same bits.
+    /// Four lanes of `locate`: (x clamped, the four record offsets in f64 units). The
+    /// same operations as the scalar code (max/min with the select's NaN rule,
+    /// truncation), so the same bits.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn records4(&self, x: __m256d) -> [__m256d; 5] {
+    unsafe fn locate4(&self, x: __m256d) -> (__m256d, [usize; 4]) {
         // max_pd(a, b) = a > b ? a : b and min_pd(a, b) = a < b ? a : b, as `locate`
         let xc = _mm256_min_pd(_mm256_max_pd(x, _mm256_set1_pd(self.t_first)), _mm256_set1_pd(self.t_last));
         let q = _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(xc, _mm256_set1_pd(self.t_first)), _mm256_set1_pd(self.inv_h)));
-        let q = _mm_min_epi32(q, _mm_set1_epi32(self.imax as i32));
-        let mut i = [0i32; 4];
-        _mm_storeu_si128(i.as_mut_ptr() as *mut __m128i, q);
-        // SAFETY: 0 ≤ i ≤ imax < rec.len()
-        let p = self.rec.as_ptr() as *const f64;
-        let r0 = _mm256_loadu_pd(p.add(4 * i[0] as usize));
-        let r1 = _mm256_loadu_pd(p.add(4 * i[1] as usize));
-        let r2 = _mm256_loadu_pd(p.add(4 * i[2] as usize));
-        let r3 = _mm256_loadu_pd(p.add(4 * i[3] as usize));
-        let (lo01, hi01) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
-        let (lo23, hi23) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
-        [
-            xc,
-            _mm256_permute2f128_pd(lo01, lo23, 0x20),
-            _mm256_permute2f128_pd(hi01, hi23, 0x20),
-            _mm256_permute2f128_pd(lo01, lo23, 0x31),
-            _mm256_permute2f128_pd(hi01, hi23, 0x31),
-        ]
+        let q = _mm_slli_epi32::<2>(_mm_min_epi32(q, _mm_set1_epi32(self.imax as i32)));
+        let i = [_mm_cvtsi128_si32(q), _mm_extract_epi32::<1>(q), _mm_extract_epi32::<2>(q), _mm_extract_epi32::<3>(q)];
+        (xc, i.map(|v| v as usize))
+    }
+
+    /// The two halves (t, v) and (slope, cum) of the records of four lanes, transposed:
+    /// 128-bit loads joined by `vinsertf128` and unpacked (no cross-lane permute, which
+    /// is slow on some cores). Safety: AVX2, offsets from [`Uniform::locate4`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn half4(&self, i: [usize; 4], h: usize) -> (__m256d, __m256d) {
+        // SAFETY: 0 ≤ i/4 ≤ imax < rec.len(), h ∈ {0, 2}
+        let p = (self.rec.as_ptr() as *const f64).add(h);
+        let a = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p.add(i[0]))), _mm_loadu_pd(p.add(i[2])));
+        let b = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p.add(i[1]))), _mm_loadu_pd(p.add(i[3])));
+        (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b))
     }
 
     /// [`Uniform::at`] on four lanes (same bits). Safety: the CPU has AVX2.
@@ -239,7 +238,9 @@ impl Uniform<'_> {
     #[target_feature(enable = "avx2")]
     #[inline]
     pub(crate) unsafe fn at4(&self, x: __m256d) -> __m256d {
-        let [xc, t, v, s, _] = self.records4(x);
+        let (xc, i) = self.locate4(x);
+        let (t, v) = self.half4(i, 0);
+        let (s, _) = self.half4(i, 2);
         _mm256_add_pd(v, _mm256_mul_pd(s, _mm256_sub_pd(xc, t)))
     }
 
@@ -248,7 +249,9 @@ impl Uniform<'_> {
     #[target_feature(enable = "avx2")]
     #[inline]
     pub(crate) unsafe fn integral4(&self, x: __m256d) -> __m256d {
-        let [xc, t, v, s, cum] = self.records4(x);
+        let (xc, i) = self.locate4(x);
+        let (t, v) = self.half4(i, 0);
+        let (s, cum) = self.half4(i, 2);
         let dx = _mm256_sub_pd(xc, t);
         let inner = _mm256_add_pd(cum, _mm256_mul_pd(dx, _mm256_add_pd(v, _mm256_mul_pd(_mm256_mul_pd(_mm256_set1_pd(0.5), s), dx))));
         let below = _mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_set1_pd(self.t_first));
