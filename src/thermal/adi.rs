@@ -589,28 +589,33 @@ fn transpose_plane<const AVX: bool>(src: &[f64], dst: &mut [f64], na: usize, nb:
 }
 
 /// [`transpose_plane`] for sides divisible by 4: 4 × 4 blocks transposed in registers
-/// (unpack, then swap 128-bit halves).
+/// (128-bit loads joined by `vinsertf128`, then unpacked; no `vperm2f128`, which is 8 µops
+/// on Zen 1).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn transpose_plane_avx2(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
     use std::arch::x86_64::*;
     debug_assert!(src.len() >= na * nb && dst.len() >= na * nb && na % 4 == 0 && nb % 4 == 0);
     let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+    // rows q and q + 2 of a block, columns h, h + 1: (r_q[h], r_q[h+1] | r_{q+2}[h], r_{q+2}[h+1])
+    // (a macro, not a closure, so that the intrinsics compile with this function's features)
+    macro_rules! pair {
+        ($p:expr, $q:expr) => {
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd($p)), _mm_loadu_pd($q))
+        };
+    }
     for j in (0..nb).step_by(4) {
         for i in (0..na).step_by(4) {
             // rows j..j+4 of the source, columns i..i+4
-            let r0 = _mm256_loadu_pd(sp.add(j * na + i));
-            let r1 = _mm256_loadu_pd(sp.add((j + 1) * na + i));
-            let r2 = _mm256_loadu_pd(sp.add((j + 2) * na + i));
-            let r3 = _mm256_loadu_pd(sp.add((j + 3) * na + i));
-            let t0 = _mm256_unpacklo_pd(r0, r1);
-            let t1 = _mm256_unpackhi_pd(r0, r1);
-            let t2 = _mm256_unpacklo_pd(r2, r3);
-            let t3 = _mm256_unpackhi_pd(r2, r3);
-            _mm256_storeu_pd(dp.add(i * nb + j), _mm256_permute2f128_pd(t0, t2, 0x20));
-            _mm256_storeu_pd(dp.add((i + 1) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x20));
-            _mm256_storeu_pd(dp.add((i + 2) * nb + j), _mm256_permute2f128_pd(t0, t2, 0x31));
-            _mm256_storeu_pd(dp.add((i + 3) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x31));
+            let r: [*const f64; 4] = std::array::from_fn(|q| sp.add((j + q) * na + i));
+            let a = pair!(r[0], r[2]);
+            let b = pair!(r[1], r[3]);
+            let c = pair!(r[0].add(2), r[2].add(2));
+            let d = pair!(r[1].add(2), r[3].add(2));
+            _mm256_storeu_pd(dp.add(i * nb + j), _mm256_unpacklo_pd(a, b));
+            _mm256_storeu_pd(dp.add((i + 1) * nb + j), _mm256_unpackhi_pd(a, b));
+            _mm256_storeu_pd(dp.add((i + 2) * nb + j), _mm256_unpacklo_pd(c, d));
+            _mm256_storeu_pd(dp.add((i + 3) * nb + j), _mm256_unpackhi_pd(c, d));
         }
     }
 }
