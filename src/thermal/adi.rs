@@ -341,10 +341,7 @@ unsafe fn solve_lines<const MUL: bool, F: Finish>(
     for p in (0..n).rev() {
         let x = slm(d.add(p * ps), m);
         if p + 1 < n {
-            let c = &cp[p * m..(p + 1) * m];
-            for l in 0..m {
-                xprev[l] = x[l] - c[l] * xprev[l];
-            }
+            back_row(x, &cp[p * m..(p + 1) * m], xprev);
         } else {
             xprev.copy_from_slice(x);
         }
@@ -504,6 +501,39 @@ fn finish_row(t0: &[f64], g: &[f64], xp: &[f64], x: &mut [f64], chg: &mut [f64])
     }
 }
 
+/// One position of the back substitution over contiguous lanes: xp := x − c xp (slice
+/// arguments, so the loop vectorises).
+#[inline(always)]
+fn back_row(x: &[f64], c: &[f64], xp: &mut [f64]) {
+    let m = xp.len();
+    let (x, c) = (&x[..m], &c[..m]);
+    for l in 0..m {
+        xp[l] = x[l] - c[l] * xp[l];
+    }
+}
+
+/// [`finish_row`] four lanes at a time with a blend for the change (the compiler's form
+/// of the select is a masked store, slow on some cores): the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn finish_row_avx2(t0: &[f64], g: &[f64], xp: &[f64], x: &mut [f64], chg: &mut [f64]) {
+    use std::arch::x86_64::*;
+    let m = x.len();
+    let (t0, g, xp, chg) = (&t0[..m], &g[..m], &xp[..m], &mut chg[..m]);
+    let m4 = m - m % 4;
+    let sign = _mm256_set1_pd(-0.0);
+    for l in (0..m4).step_by(4) {
+        let v = _mm256_add_pd(_mm256_loadu_pd(t0.as_ptr().add(l)), _mm256_loadu_pd(xp.as_ptr().add(l)));
+        _mm256_storeu_pd(x.as_mut_ptr().add(l), v);
+        let a = _mm256_andnot_pd(sign, _mm256_sub_pd(v, _mm256_loadu_pd(g.as_ptr().add(l))));
+        let c = _mm256_loadu_pd(chg.as_ptr().add(l));
+        // (a > c) | a is NaN
+        let take = _mm256_or_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(a, c), _mm256_cmp_pd::<_CMP_UNORD_Q>(a, a));
+        _mm256_storeu_pd(chg.as_mut_ptr().add(l), _mm256_blendv_pd(c, a, take));
+    }
+    finish_row(&t0[m4..], &g[m4..], &xp[m4..], &mut x[m4..], &mut chg[m4..]);
+}
+
 /// max(a, b) where a NaN wins (f64::max drops it): a non-finite change must be seen.
 #[inline(always)]
 fn nan_max(a: f64, b: f64) -> f64 {
@@ -559,28 +589,33 @@ fn transpose_plane<const AVX: bool>(src: &[f64], dst: &mut [f64], na: usize, nb:
 }
 
 /// [`transpose_plane`] for sides divisible by 4: 4 × 4 blocks transposed in registers
-/// (unpack, then swap 128-bit halves).
+/// (128-bit loads joined by `vinsertf128`, then unpacked; no `vperm2f128`, which is 8 µops
+/// on Zen 1).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn transpose_plane_avx2(src: &[f64], dst: &mut [f64], na: usize, nb: usize) {
     use std::arch::x86_64::*;
     debug_assert!(src.len() >= na * nb && dst.len() >= na * nb && na % 4 == 0 && nb % 4 == 0);
     let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+    // rows q and q + 2 of a block, columns h, h + 1: (r_q[h], r_q[h+1] | r_{q+2}[h], r_{q+2}[h+1])
+    // (a macro, not a closure, so that the intrinsics compile with this function's features)
+    macro_rules! pair {
+        ($p:expr, $q:expr) => {
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd($p)), _mm_loadu_pd($q))
+        };
+    }
     for j in (0..nb).step_by(4) {
         for i in (0..na).step_by(4) {
             // rows j..j+4 of the source, columns i..i+4
-            let r0 = _mm256_loadu_pd(sp.add(j * na + i));
-            let r1 = _mm256_loadu_pd(sp.add((j + 1) * na + i));
-            let r2 = _mm256_loadu_pd(sp.add((j + 2) * na + i));
-            let r3 = _mm256_loadu_pd(sp.add((j + 3) * na + i));
-            let t0 = _mm256_unpacklo_pd(r0, r1);
-            let t1 = _mm256_unpackhi_pd(r0, r1);
-            let t2 = _mm256_unpacklo_pd(r2, r3);
-            let t3 = _mm256_unpackhi_pd(r2, r3);
-            _mm256_storeu_pd(dp.add(i * nb + j), _mm256_permute2f128_pd(t0, t2, 0x20));
-            _mm256_storeu_pd(dp.add((i + 1) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x20));
-            _mm256_storeu_pd(dp.add((i + 2) * nb + j), _mm256_permute2f128_pd(t0, t2, 0x31));
-            _mm256_storeu_pd(dp.add((i + 3) * nb + j), _mm256_permute2f128_pd(t1, t3, 0x31));
+            let r: [*const f64; 4] = std::array::from_fn(|q| sp.add((j + q) * na + i));
+            let a = pair!(r[0], r[2]);
+            let b = pair!(r[1], r[3]);
+            let c = pair!(r[0].add(2), r[2].add(2));
+            let d = pair!(r[1].add(2), r[3].add(2));
+            _mm256_storeu_pd(dp.add(i * nb + j), _mm256_unpacklo_pd(a, b));
+            _mm256_storeu_pd(dp.add((i + 1) * nb + j), _mm256_unpackhi_pd(a, b));
+            _mm256_storeu_pd(dp.add((i + 2) * nb + j), _mm256_unpacklo_pd(c, d));
+            _mm256_storeu_pd(dp.add((i + 3) * nb + j), _mm256_unpackhi_pd(c, d));
         }
     }
 }
@@ -1178,6 +1213,13 @@ impl Finish for ZFinish<'_> {
                     }
                     Source::Array => gl.copy_from_slice(sl(cx.guess.0.add(c0), m)),
                 }
+                #[cfg(target_arch = "x86_64")]
+                if self.avx2 {
+                    finish_row_avx2(t0, gl, xp, x, chg);
+                } else {
+                    finish_row(t0, gl, xp, x, chg);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
                 finish_row(t0, gl, xp, x, chg);
                 if cx.first {
                     slm(cx.t_old.0.add(c0), m).copy_from_slice(t0);
@@ -1406,25 +1448,30 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
     let (t0, t1, r, cap) = (&t0[..n], &t1[..n], &r[..n], &mut cap[..n]);
     let n4 = n - n % 4;
     let th = _mm256_set1_pd(theta);
+    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
     for c in (0..n4).step_by(4) {
         let a = _mm256_loadu_pd(t0.as_ptr().add(c));
         let b = _mm256_loadu_pd(t1.as_ptr().add(c));
         let d = _mm256_sub_pd(b, a);
         _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
-        let dh = _mm256_sub_pd(cu.integral4(b), cu.integral4(a));
-        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(_mm256_loadu_pd(r.as_ptr().add(c)), _mm256_div_pd(dh, d)));
-        // the tiny changes (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test, fixed here
-        let abs = |v| _mm256_andnot_pd(_mm256_set1_pd(-0.0), v);
-        let lim = _mm256_mul_pd(_mm256_set1_pd(1e-9), _mm256_add_pd(_mm256_set1_pd(1.0), abs(a)));
-        let big = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), lim));
-        if big != 0b1111 {
-            for l in 0..4 {
-                if big & (1 << l) == 0 {
-                    let c = c + l;
-                    cap[c] = r[c] * cu.at(t0[c] + 0.5 * (t1[c] - t0[c]));
-                }
+        // the chord where the change is not tiny, ρ Cp at the midpoint where it is
+        // (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test; a run of cells that do not
+        // change (a cold region) takes one lookup instead of two and the division
+        let abs = |v| _mm256_andnot_pd(sign, v);
+        let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
+        let big = _mm256_movemask_pd(bigm);
+        let rr = _mm256_loadu_pd(r.as_ptr().add(c));
+        let v = if big == 0 {
+            cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
+        } else {
+            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), cu.integral4(a)), d);
+            if big == 0b1111 {
+                chord
+            } else {
+                _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
             }
-        }
+        };
+        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
     }
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
 }
