@@ -140,3 +140,97 @@ fn non_finite_ray_weight_is_an_error() {
         assert!(e.contains("finite"), "{e}");
     }
 }
+
+/// Ranks emulated by threads: collectives through a shared board and a barrier.
+struct ThreadComm {
+    rank: usize,
+    size: usize,
+    board: std::sync::Arc<(std::sync::Mutex<Vec<Vec<u8>>>, std::sync::Barrier)>,
+}
+
+impl fpic::parallel::Comm for ThreadComm {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.size
+    }
+    fn barrier(&self) {
+        self.board.1.wait();
+    }
+    fn all_gather_bytes(&self, data: &[u8]) -> Vec<Vec<u8>> {
+        self.board.0.lock().unwrap()[self.rank] = data.to_vec();
+        self.board.1.wait();
+        let all = self.board.0.lock().unwrap().clone();
+        self.board.1.wait();
+        all
+    }
+    fn broadcast_bytes(&self, root: usize, data: &mut Vec<u8>) {
+        *data = self.all_gather_bytes(data).swap_remove(root);
+    }
+    fn sum_u64(&self, v: &mut [u64]) {
+        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let all = self.all_gather_bytes(&bytes);
+        for (i, x) in v.iter_mut().enumerate() {
+            *x = all.iter().map(|b| u64::from_le_bytes(b[8 * i..8 * i + 8].try_into().unwrap())).sum();
+        }
+    }
+    fn exchange_bytes(&self, _dest: Option<usize>, data: &[u8], src: Option<usize>) -> Vec<u8> {
+        // a ring shift: what `src` sent (enough for this test, which makes none)
+        let all = self.all_gather_bytes(data);
+        src.map(|s| all[s].clone()).unwrap_or_default()
+    }
+}
+
+/// Run `f(comm)` on `p` emulated ranks at once; the results in rank order.
+fn on_ranks<T: Send>(p: usize, f: impl Fn(&ThreadComm) -> T + Sync) -> Vec<T> {
+    let board = std::sync::Arc::new((std::sync::Mutex::new(vec![Vec::new(); p]), std::sync::Barrier::new(p)));
+    std::thread::scope(|s| {
+        let hs: Vec<_> = (0..p).map(|rank| {
+            let c = ThreadComm { rank, size: p, board: board.clone() };
+            let f = &f;
+            s.spawn(move || f(&c))
+        }).collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+/// Ranks that each draw only their share of the ray indices (`optics::rays_range`), order
+/// it by entry cell and trace it (`deposit_share_into`) get the field and bookkeeping of
+/// one rank tracing the whole draw, bit for bit, for any rank count; a non-finite ray on
+/// one rank is an error on every rank (no rank left waiting in a reduction).
+#[test]
+fn ranks_holding_only_their_share_of_the_rays_give_the_one_rank_field() {
+    use fpic::beam::trace::{order_rays, Workspace};
+    let (grid, dens, mat, tabs) = setup(16);
+    let m = Matter { grid: &grid, density: &dens, material: &mat, tables: &tabs };
+    let mut b = beam();
+    b.direction = [0.05, -0.03, 1.0];
+    b.momentum_spread = 2e-3;
+    b.set_energy_mev_u(300.0);
+    let n = 3001;
+    let all = optics::rays(&b, n, [0.0; 3]).unwrap();
+    let (f1, s1) = deposit_fraction(&m, &all, 0.37).unwrap();
+    assert!(s1.deposited_j > 0.0 && s1.escaped_j > 0.0);
+    for p in [1, 2, 3, 4] {
+        let out = on_ranks(p, |c| {
+            let mut rays = optics::rays_range(&b, n, [0.0; 3], fpic::parallel::share(n, p, c.rank)).unwrap();
+            order_rays(&grid, &mut rays);
+            let mut field = Vec::new();
+            let s = Workspace::new().deposit_share_into(&m, &rays, 0.37, 1, &mut field, c).unwrap();
+            (field, s)
+        });
+        for (r, (f, s)) in out.iter().enumerate() {
+            assert!(f.iter().zip(&f1).all(|(a, b)| a.to_bits() == b.to_bits()), "{p} ranks: field of rank {r} differs from one rank's");
+            assert_eq!(*s, s1, "{p} ranks, rank {r}");
+        }
+    }
+    let errs = on_ranks(3, |c| {
+        let mut rays = optics::rays_range(&b, n, [0.0; 3], fpic::parallel::share(n, 3, c.rank)).unwrap();
+        if c.rank == 1 {
+            rays[5].weight = f64::NAN;
+        }
+        Workspace::new().deposit_share_into(&m, &rays, 1.0, 1, &mut Vec::new(), c).unwrap_err()
+    });
+    assert!(errs.iter().all(|e| e.contains("finite")), "{errs:?}");
+}

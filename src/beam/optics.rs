@@ -114,56 +114,99 @@ pub fn frame(dir: [f64; 3]) -> Result<[[f64; 3]; 3], String> {
 /// `n` rays of the beam for one pulse (offset: shift of the origin, m). Weights are
 /// ions_per_bunch / n each; the last absorbs the rounding so the sum is exact.
 pub fn rays(beam: &BeamSpec, n: usize, offset: [f64; 3]) -> Result<Vec<Ray>, String> {
-    if n == 0 {
-        return Err("number of rays must be positive".into());
+    rays_range(beam, n, offset, 0..n)
+}
+
+/// Rays `range` of the `n` that [`rays`] draws: the same rays bit for bit (each ray is a
+/// function of its index: Halton point i), so the ranks of an MPI run can each draw their
+/// share without holding the others'. `range` is clamped to `0..n`.
+pub fn rays_range(beam: &BeamSpec, n: usize, offset: [f64; 3], range: std::ops::Range<usize>) -> Result<Vec<Ray>, String> {
+    let d = Draw::new(beam, n, offset)?;
+    let range = range.start.min(n)..range.end.min(n);
+    Ok(range.map(|i| d.ray(i)).collect())
+}
+
+/// The map from a ray's index to the ray, for one beam, ray count and offset.
+struct Draw {
+    n: usize,
+    frame: [[f64; 3]; 3],
+    /// Cholesky factors (l11, l21, l22) of the x and y plane moments.
+    cx: (f64, f64, f64),
+    cy: (f64, f64, f64),
+    origin: [f64; 3],
+    e_mev_u: f64,
+    momentum_spread: f64,
+    ion: super::ions::Ion,
+    /// The weight of every ray but the last, and of the last (it absorbs the rounding of
+    /// the sum, added in index order, to ions_per_bunch).
+    weight: f64,
+    last_weight: f64,
+}
+
+impl Draw {
+    fn new(beam: &BeamSpec, n: usize, offset: [f64; 3]) -> Result<Draw, String> {
+        if n == 0 {
+            return Err("number of rays must be positive".into());
+        }
+        if !(beam.ions_per_bunch > 0.0) {
+            return Err(format!("ions_per_bunch must be > 0 (got {})", beam.ions_per_bunch));
+        }
+        let ion = super::ions::Ion::parse(&beam.ion)?;
+        let frame = frame(beam.direction)?;
+        let mx = plane_moments(&beam.x)?;
+        let my = plane_moments(&beam.y)?;
+        // Cholesky of [[a, b], [b, c]]
+        let chol = |(a, b, c): (f64, f64, f64)| {
+            let l11 = a.sqrt();
+            let l21 = if l11 > 0.0 { b / l11 } else { 0.0 };
+            let l22 = (c - l21 * l21).max(0.0).sqrt();
+            (l11, l21, l22)
+        };
+        let wgt = beam.ions_per_bunch / n as f64;
+        // the sum of the n equal weights in index order, as a left fold over the rays
+        let mut s = -0.0f64;
+        for _ in 0..n {
+            s += wgt;
+        }
+        Ok(Draw {
+            n,
+            frame,
+            cx: chol(mx),
+            cy: chol(my),
+            origin: [beam.origin[0] + offset[0], beam.origin[1] + offset[1], beam.origin[2] + offset[2]],
+            e_mev_u: beam.energy_per_u_j / super::ions::J_PER_MEV,
+            momentum_spread: beam.momentum_spread,
+            ion,
+            weight: wgt,
+            last_weight: wgt + (beam.ions_per_bunch - s),
+        })
     }
-    if !(beam.ions_per_bunch > 0.0) {
-        return Err(format!("ions_per_bunch must be > 0 (got {})", beam.ions_per_bunch));
-    }
-    let ion = super::ions::Ion::parse(&beam.ion)?;
-    let [u, v, w] = frame(beam.direction)?;
-    let mx = plane_moments(&beam.x)?;
-    let my = plane_moments(&beam.y)?;
-    // Cholesky of [[a, b], [b, c]]
-    let chol = |(a, b, c): (f64, f64, f64)| {
-        let l11 = a.sqrt();
-        let l21 = if l11 > 0.0 { b / l11 } else { 0.0 };
-        let l22 = (c - l21 * l21).max(0.0).sqrt();
-        (l11, l21, l22)
-    };
-    let (ax, bx, cx) = chol(mx);
-    let (ay, by, cy) = chol(my);
-    let e_mev_u = beam.energy_per_u_j / super::ions::J_PER_MEV;
-    let wgt = beam.ions_per_bunch / n as f64;
-    let o = [beam.origin[0] + offset[0], beam.origin[1] + offset[1], beam.origin[2] + offset[2]];
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let q = halton5(i as u64);
-        let g: Vec<f64> = q.iter().map(|&x| inv_norm(x)).collect();
+
+    /// Ray `i` (< n).
+    fn ray(&self, i: usize) -> Ray {
+        let [u, v, w] = self.frame;
+        let ((ax, bx, cx), (ay, by, cy)) = (self.cx, self.cy);
+        let g = halton5(i as u64).map(inv_norm);
         let x = ax * g[0];
         let xp = bx * g[0] + cx * g[1];
         let y = ay * g[2];
         let yp = by * g[2] + cy * g[3];
         // momentum spread δ = Δp/p → kinetic energy per u from p
-        let e = if beam.momentum_spread > 0.0 {
-            let g0 = 1.0 + e_mev_u / super::ions::AMU_MEV;
+        let e = if self.momentum_spread > 0.0 {
+            let g0 = 1.0 + self.e_mev_u / super::ions::AMU_MEV;
             let p0 = (g0 * g0 - 1.0).sqrt();
-            let p = p0 * (1.0 + beam.momentum_spread * g[4]);
+            let p = p0 * (1.0 + self.momentum_spread * g[4]);
             ((1.0 + p * p).sqrt() - 1.0) * super::ions::AMU_MEV
         } else {
-            e_mev_u
+            self.e_mev_u
         };
+        let o = self.origin;
         let start = [o[0] + x * u[0] + y * v[0], o[1] + x * u[1] + y * v[1], o[2] + x * u[2] + y * v[2]];
         let d = [w[0] + xp * u[0] + yp * v[0], w[1] + xp * u[1] + yp * v[1], w[2] + xp * u[2] + yp * v[2]];
         let dn = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        out.push(Ray { start, dir: [d[0] / dn, d[1] / dn, d[2] / dn], weight: wgt, energy_j: ion.kinetic_j(e.max(0.0)) });
+        let weight = if i + 1 == self.n { self.last_weight } else { self.weight };
+        Ray { start, dir: [d[0] / dn, d[1] / dn, d[2] / dn], weight, energy_j: self.ion.kinetic_j(e.max(0.0)) }
     }
-    // exact sum of weights: put the residual on the last ray
-    let s: f64 = out.iter().map(|r| r.weight).sum();
-    if let Some(last) = out.last_mut() {
-        last.weight += beam.ions_per_bunch - s;
-    }
-    Ok(out)
 }
 
 /// Default ray count so that the sampling noise of the deposited energy in the beam-axis
@@ -180,4 +223,43 @@ pub fn default_rays(grid: &Grid, sigma: f64) -> (usize, f64) {
     let n = ((1.0 - p) / (p * 1e-4)).ceil().clamp(1e4, 4e6) as usize;
     let noise = ((1.0 - p) / (n as f64 * p)).sqrt();
     (n, noise)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Any split of the index range into pieces draws the rays of the whole draw bit for
+    /// bit, the last ray's weight residual included (what the ranks of an MPI run rely on).
+    #[test]
+    fn ranges_of_the_draw_are_the_whole_draw() {
+        let plane = PlaneSpec::Waist { sigma: 1e-3, divergence: 2e-4, waist: 0.02 };
+        let b = BeamSpec {
+            name: String::new(),
+            ion: "U-238".into(),
+            charge: None,
+            energy_per_u_j: BeamSpec::mev_u_to_j(1000.0),
+            ions_per_bunch: 1e11 / 3.0,
+            bunch: super::super::BunchSpec { profile: super::super::BunchProfile::Flat, duration: 5e-8 },
+            origin: [1e-4, 0.0, -1e-3],
+            direction: [0.1, -0.05, 1.0],
+            x: plane.clone(),
+            y: PlaneSpec::Twiss { alpha: 0.3, beta: 2.0, emittance: 1e-6 },
+            momentum_spread: 1e-3,
+            offsets: vec![],
+        };
+        let n = 1001;
+        let all = rays(&b, n, [2e-4, 0.0, 0.0]).unwrap();
+        assert_eq!(all.len(), n);
+        for p in [1, 2, 3, 7] {
+            let mut joined = Vec::new();
+            for r in 0..p {
+                let (lo, hi) = (n * r / p, n * (r + 1) / p);
+                joined.extend(rays_range(&b, n, [2e-4, 0.0, 0.0], lo..hi).unwrap());
+            }
+            assert!(joined.iter().zip(&all).all(|(a, b)| a.start.map(f64::to_bits) == b.start.map(f64::to_bits) && a.dir.map(f64::to_bits) == b.dir.map(f64::to_bits) && a.weight.to_bits() == b.weight.to_bits() && a.energy_j.to_bits() == b.energy_j.to_bits()));
+            assert_eq!(joined.len(), n, "{p} pieces");
+        }
+        assert!(rays_range(&b, n, [0.0; 3], 990..2000).unwrap().len() == 11);
+    }
 }

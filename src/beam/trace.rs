@@ -11,7 +11,9 @@
 //! split and any order of the rays; per ray the escaped
 //! energy is its initial quanta minus its deposits, so deposited + escaped = incident
 //! exactly in quanta (the f64 sums then agree to ~1e-16). Under MPI the rays are split
-//! over the ranks and the quanta summed over them, with the same exactness.
+//! over the ranks and the quanta summed over them, with the same exactness; the quantum's
+//! N and maximum are reduced over the ranks, so a rank may hold only its share of the
+//! rays ([`Workspace::deposit_share_into`]).
 
 use super::optics::Ray;
 use super::stopping::StoppingTable;
@@ -99,9 +101,36 @@ impl Workspace {
         self.deposit_field(matter, rays, fraction, lanes, field, !fresh)
     }
 
+    /// As [`Workspace::deposit_into`] with `rays` this rank's share of a set of rays split
+    /// over the ranks of `comm` (each rank holds only its own, e.g. drawn with
+    /// `optics::rays_range`): the count and the largest weight × energy of the whole set
+    /// come from reductions over the ranks, so the quantum, and with it the field, is bit
+    /// for bit that of one rank tracing the whole set, whatever the split. Every rank must
+    /// call it (collective).
+    pub fn deposit_share_into(&mut self, matter: &Matter, rays: &[Ray], fraction: f64, lanes: usize, field: &mut Vec<f64>, comm: &dyn crate::parallel::Comm) -> Result<DepositSummary, String> {
+        let nc = matter.grid.cells();
+        let fresh = field.len() != nc;
+        if fresh {
+            *field = vec![0.0; nc];
+        }
+        self.trace_share(matter, rays, fraction, lanes, field, !fresh, comm)
+    }
+
     /// As [`Workspace::deposit_into`] into `field` of one value per cell; `clear`: set the
-    /// blocks no ray touched to zero (else they are zero already and left alone).
+    /// blocks no ray touched to zero (else they are zero already and left alone). Under
+    /// MPI every rank holds the whole set and traces its share of it.
     fn deposit_field(&mut self, matter: &Matter, rays: &[Ray], fraction: f64, lanes: usize, field: &mut [f64], clear: bool) -> Result<DepositSummary, String> {
+        // MPI (METHOD.md §5): each rank traces its share of the rays; the quanta are summed
+        // over the ranks — exact integers, so the field is that of one rank
+        let comm = crate::parallel::world();
+        let share = &rays[crate::parallel::share(rays.len(), comm.size(), comm.rank())];
+        self.trace_share(matter, share, fraction, lanes, field, clear, &*comm)
+    }
+
+    /// Trace `rays`, this rank's share of a set split over `comm`, into `field` (as
+    /// [`Workspace::deposit_field`]).
+    #[allow(clippy::too_many_arguments)]
+    fn trace_share(&mut self, matter: &Matter, rays: &[Ray], fraction: f64, lanes: usize, field: &mut [f64], clear: bool, comm: &dyn crate::parallel::Comm) -> Result<DepositSummary, String> {
         let g = matter.grid;
         let nc = g.cells();
         if matter.density.len() != nc || matter.material.len() != nc || field.len() != nc {
@@ -124,9 +153,21 @@ impl Workspace {
             return Err(format!("deposition: fraction {fraction} must be ≥ 0"));
         }
         // the largest weight × energy (NaN if any is): associative, any order gives it
-        let e_max = rays.par_iter().map(|r| r.weight * r.energy_j * fraction).reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
-        if !(e_max * rays.len() as f64).is_finite() {
-            return Err(format!("deposition: the rays' weight × energy must be finite (largest {e_max:e} J over {} rays)", rays.len()));
+        let mut e_max = rays.par_iter().map(|r| r.weight * r.energy_j * fraction).reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
+        // over the whole set: the count summed and the maximum (exact, order-free) taken
+        // over the ranks, a NaN on any rank counted apart (a maximum ignores it)
+        let mut n_rays = rays.len() as u64;
+        if comm.size() > 1 {
+            let mut v = [n_rays, u64::from(e_max.is_nan())];
+            comm.sum_u64(&mut v);
+            n_rays = v[0];
+            e_max = comm.max(if e_max.is_nan() { 0.0 } else { e_max });
+            if v[1] > 0 {
+                e_max = f64::NAN;
+            }
+        }
+        if !(e_max * n_rays as f64).is_finite() {
+            return Err(format!("deposition: the rays' weight × energy must be finite (largest {e_max:e} J over {n_rays} rays)"));
         }
         if e_max <= 0.0 {
             if clear {
@@ -134,12 +175,8 @@ impl Workspace {
             }
             return Ok(DepositSummary::default());
         }
-        let q = quantum(e_max * rays.len() as f64);
+        let q = quantum(e_max * n_rays as f64);
         let inv_q = 1.0 / q;
-        // MPI (METHOD.md §5): each rank traces its share of the rays; the quanta are summed
-        // over the ranks below — exact integers, so the field is that of one rank
-        let comm = crate::parallel::world();
-        let rays = &rays[crate::parallel::share(rays.len(), comm.size(), comm.rank())];
         let nthreads = rayon::current_num_threads().max(1);
         let nb = nc.div_ceil(BLOCK);
         if self.slots.len() < nthreads {

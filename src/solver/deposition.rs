@@ -2,7 +2,8 @@
 //! of the bunch that arrives during a step is traced through the cells and handed to the
 //! particles. The bunch's time profile spreads the energy over the steps it overlaps
 //! (power, not a single kick), and the stage limits dt so that a bunch spans several
-//! steps. Rays are drawn once per pulse (deterministic), with that pulse's beam offset.
+//! steps. Rays are drawn once per pulse (deterministic), with that pulse's beam offset;
+//! under MPI each rank draws and holds only its share of them.
 
 use super::stage::{DtLimit, StageError, State};
 use super::transfer;
@@ -108,6 +109,8 @@ pub struct DepositionStage {
     /// from step to step.
     work: trace::Workspace,
     e_cell: Vec<f64>,
+    /// The ranks the pulse's rays are split over (the world of the thread that drew them).
+    comm: std::rc::Rc<dyn crate::parallel::Comm>,
 }
 
 impl DepositionStage {
@@ -133,6 +136,7 @@ impl DepositionStage {
             cache: None,
             work: trace::Workspace::new(),
             e_cell: Vec::new(),
+            comm: crate::parallel::world(),
         })
     }
 
@@ -148,19 +152,41 @@ impl DepositionStage {
         }
         let spec = beam_spec(b);
         let g = s.target.domain.grid();
-        let rays = optics::rays(&spec, self.n_rays, off).unwrap_or_default();
-        self.missed_j = 0.0;
+        // MPI: a rank draws only its share of the ray indices (each ray is a function of
+        // its index, so the shares together are the one-rank draw bit for bit); the tracer
+        // reduces the quantum's count and maximum over the ranks
+        let comm = crate::parallel::world();
+        let share = crate::parallel::share(self.n_rays, comm.size(), comm.rank());
+        let rays = optics::rays_range(&spec, self.n_rays, off, share).unwrap_or_default();
+        // the energy of the rays that miss the domain, summed in index order as one rank
+        // does: each rank continues the sum from the ranks before it
+        let mut missed = 0.0f64;
+        let mut own_missed = Vec::new();
         // in place: the pulse's rays are not held twice
         self.rays = rays
             .into_iter()
             .filter_map(|r| {
                 let c = clip(&g, &r);
                 if c.is_none() {
-                    self.missed_j += r.weight * r.energy_j;
+                    own_missed.push(r.weight * r.energy_j);
                 }
                 c
             })
             .collect();
+        for r in 0..comm.size() {
+            if r == comm.rank() {
+                for e in &own_missed {
+                    missed += e;
+                }
+            }
+            if comm.size() > 1 {
+                let mut b = missed.to_le_bytes().to_vec();
+                comm.broadcast_bytes(r, &mut b);
+                missed = b.get(..8).and_then(|x| x.try_into().ok()).map_or(f64::NAN, f64::from_le_bytes);
+            }
+        }
+        self.missed_j = missed;
+        self.comm = comm;
         // in the order of their entry cells: the tracer's caches stay warm
         trace::order_rays(&g, &mut self.rays);
         self.t_pulse = t_pulse;
@@ -219,7 +245,7 @@ impl DepositionStage {
             Some(s) => s,
             None => {
                 let matter = trace::Matter { grid: &st.grid, density: &cm.density, material: &cm.material, tables: &self.tables };
-                let s = self.work.deposit_into(&matter, &self.rays, f, trace::LANES_DEFAULT, &mut self.e_cell).map_err(StageError::Fatal)?;
+                let s = self.work.deposit_share_into(&matter, &self.rays, f, trace::LANES_DEFAULT, &mut self.e_cell, &*self.comm).map_err(StageError::Fatal)?;
                 if whole {
                     self.cache = Some((cm.density.clone(), cm.material.clone(), self.e_cell.clone(), s));
                 }
