@@ -571,12 +571,103 @@ fn limited_expansion(g: &Grid, np: NodePtr, off: &[usize; 8], inv: &[f64; 3], st
     div.max(0.0)
 }
 
+/// The directional compression viscosity of one particle ([`DirectionalQ`]): returns
+/// (q_dir, n) and scales the isotropic compression q `qc` by 1 − w. `phi` ∈ [0, 1] scales
+/// the normal strain rate: 0 unless ∇·u < 0 (q acts only in compression), and with the
+/// limiter ∇·u_lim / ∇·u, the share of the compression the limiter finds to be a jump
+/// (≈ 0 in smooth convergence and in the noise of the cold gas ahead of a shock, whose
+/// heating, and the negative internal energies of its time-centred work, the unlimited
+/// ε_n gave: spherical Noh lost 1e-9 of its energy to the floors at 64³).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn directional_q(rho_n: &[f64], np: NodePtr, st: &Stencil, off: &[usize; 8], q_lin: f64, q_quad: f64, rho: f64, c: f64, dx: f64, phi: f64, qc: &mut f64) -> (f64, [f64; 3]) {
+    let mut gr = [0.0; 3];
+    for k in 0..8 {
+        let r = rho_n[st.base + off[k]];
+        for d in 0..3 {
+            gr[d] += r * st.gs[k][d];
+        }
+    }
+    let mag = (gr[0] * gr[0] + gr[1] * gr[1] + gr[2] * gr[2]).sqrt();
+    let w = if rho > 0.0 { (mag * dx / (DIR_ETA * rho)).min(1.0) } else { 0.0 };
+    if !(w > 0.0) {
+        return (0.0, [0.0; 3]);
+    }
+    let nv = [gr[0] / mag, gr[1] / mag, gr[2] / mag];
+    // ε_n = n·(∇u)·n = Σ_k (n·u_k)(n·∇S_k)
+    let mut en = 0.0;
+    for k in 0..8 {
+        // SAFETY: the particle's own cell nodes; only `ub` is read.
+        let u = unsafe { np.at(st.base + off[k]) }.ub;
+        let gk = st.gs[k];
+        en += (nv[0] * u[0] + nv[1] * u[1] + nv[2] * u[2]) * (nv[0] * gk[0] + nv[1] * gk[1] + nv[2] * gk[2]);
+    }
+    *qc *= 1.0 - w;
+    let qd = w * viscosity(q_lin, q_quad, rho, c, phi * en, dx);
+    if qd > 0.0 {
+        (qd, nv)
+    } else {
+        (0.0, [0.0; 3])
+    }
+}
+
 /// Pass 2: artificial viscosity from u^n (into `q`: `viscosity` in compression,
 /// `expansion_viscosity` with `q_exp` in expansion) and node forces
 /// F_n = Σ_p V_p [(p + q) ∇S_np − s·∇S_np]. With `limiter` the divergence in the
 /// compression q is `limited_divergence` (q acts in shocks, not in smooth convergence).
 #[allow(clippy::too_many_arguments)]
 pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, limiter: bool, q_exp: f64) {
+    scatter_force_with(g, parts, cell_start, n, q, q_lin, q_quad, limiter, q_exp, None)
+}
+
+/// Directional compression viscosity (`HydroParams::q_directional`): the node densities
+/// it reads and the per-particle stress it writes for the main step.
+///
+/// The compression q acts as a uniaxial stress −q_n n⊗n along the unit density gradient
+/// n = ∇ρ/|∇ρ| (the shock normal), with q_n = `viscosity` of the normal strain rate
+/// ε_n = n·(∇u)·n in place of ∇·u: q sees the compression across a shock, not the
+/// compression tangential to it (spherical convergence, ε_n = ∂u_r/∂r = 0 ahead of a
+/// converging shock) nor the tangential velocity noise of shocked gas. It acts only where
+/// ∇·u < 0, and with `q_limiter` on ε_n scaled by the limiter's ∇·u_lim/∇·u
+/// (`directional_q`). It is the
+/// uniaxial form of the tensor viscosities that act along the direction of compression
+/// (Campbell & Shashkov, J. Comput. Phys. 172 (2001) 739; Kolev & Rieben, J. Comput.
+/// Phys. 228 (2009) 8336, whose direction is the velocity gradient's; here the density
+/// gradient's, which in smooth convergence is the radial one). Where |∇ρ| Δx < η ρ
+/// (η = `DIR_ETA`: a uniform state, the direction is noise) the stress blends linearly to
+/// the isotropic q of ∇·u: q_iso = (1 − w) q(∇·u) in `q`, q_dir = w q_n here, w = min(1,
+/// |∇ρ| Δx / (η ρ)). Work: −q_iso ∇·ū − q_dir n·∇ū·n, the same ū as the node forces
+/// F_n += V q_dir (n·∇S_n) n, so total energy stays exact to round-off.
+pub struct DirectionalQ<'a> {
+    /// Node density M_n / V_n (kg/m³; 0 at empty nodes), `node_densities`.
+    pub rho_n: &'a [f64],
+    /// Per particle: q_dir (Pa).
+    pub qd: &'a mut [f64],
+    /// Per particle: the direction n (unit; zero where q_dir = 0).
+    pub dir: [&'a mut [f64]; 3],
+}
+
+/// Relative density change per cell below which the directional viscosity blends to the
+/// isotropic one ([`DirectionalQ`]). 1 %: a resolved shock has |∇ρ|Δx/ρ = O(1); the smooth
+/// pre-shock convergence of spherical Noh ≈ 0.05 at 64³; round-off in a uniform state
+/// ≈ 1e-15.
+pub const DIR_ETA: f64 = 0.01;
+
+/// Node densities M_n / V_n from `scatter_mass_momentum` (before `node_velocities`
+/// overwrites the node volume), 0 at empty nodes.
+pub fn node_densities(n: &Nodes, out: &mut Vec<f64>) {
+    out.resize(n.v.len(), 0.0);
+    out.par_chunks_mut(CHUNK).zip(n.v.par_chunks(CHUNK)).for_each(|(o, v)| {
+        for (r, nd) in o.iter_mut().zip(v) {
+            *r = if nd.mk > 0.0 { nd.m / nd.mk } else { 0.0 };
+        }
+    });
+}
+
+/// [`scatter_force`], with the directional compression viscosity when `dir` is given.
+#[allow(clippy::too_many_arguments)]
+pub fn scatter_force_with(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut Nodes, q: &mut [f64], q_lin: f64, q_quad: f64, limiter: bool, q_exp: f64, dir: Option<DirectionalQ<'_>>) {
+    let dq = dir.map(|d| DirCtx { rho_n: d.rho_n, qd: SyncPtr(d.qd.as_mut_ptr()), n: [SyncPtr(d.dir[0].as_mut_ptr()), SyncPtr(d.dir[1].as_mut_ptr()), SyncPtr(d.dir[2].as_mut_ptr())] });
     let cx = ForceCtx {
         g,
         parts,
@@ -589,9 +680,18 @@ pub fn scatter_force(g: &Grid, parts: &Particles, cell_start: &[u32], n: &mut No
         q_quad,
         limiter,
         q_exp,
+        dq,
     };
     let avx2 = use_avx2();
     for_each_layer_coloured(g, cell_start, |r| force_range(&cx, r, avx2));
+}
+
+/// [`DirectionalQ`] as the force pass holds it.
+#[derive(Clone, Copy)]
+struct DirCtx<'a> {
+    rho_n: &'a [f64],
+    qd: SyncPtr,
+    n: [SyncPtr; 3],
 }
 
 /// What a layer of [`scatter_force`] reads, and the node forces and `q` it writes.
@@ -609,6 +709,7 @@ struct ForceCtx<'a> {
     q_quad: f64,
     limiter: bool,
     q_exp: f64,
+    dq: Option<DirCtx<'a>>,
 }
 
 /// [`force_range_impl`], with AVX2 when `avx2` (same bits).
@@ -665,7 +766,7 @@ unsafe fn deviator_force_avx2(np: NodePtr, st: &Stencil, off: &[usize; 8], s: &[
 /// `force_range_avx2`).
 #[inline(always)]
 fn force_range_impl<const V: bool>(cx: &ForceCtx<'_>, r: std::ops::Range<usize>) {
-    let ForceCtx { g, parts, off, inv, np, qp, dxq, q_lin, q_quad, limiter, q_exp } = *cx;
+    let ForceCtx { g, parts, off, inv, np, qp, dxq, q_lin, q_quad, limiter, q_exp, dq } = *cx;
     let dev = parts.strength.as_ref();
     let sx = g.n[0] + 1;
     let sxy = sx * (g.n[1] + 1);
@@ -691,10 +792,35 @@ fn force_range_impl<const V: bool>(cx: &ForceCtx<'_>, r: std::ops::Range<usize>)
                 div
             };
         }
-        let qi = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div_q, dxq) + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], if q_exp > 0.0 && div > 0.0 { limited_expansion(g, np, &off, &inv, &st) } else { 0.0 }, dxq);
+        let mut qc = viscosity(q_lin, q_quad, parts.rho[i], parts.c[i], div_q, dxq);
+        let v = parts.volume(i);
+        if let Some(d) = dq {
+            // the limiter's share of the compression that is a jump, ∇·u_lim / ∇·u ∈ [0, 1]
+            let phi = if div < 0.0 { (div_q / div).clamp(0.0, 1.0) } else { 0.0 };
+            let (qdi, nv) = directional_q(d.rho_n, np, &st, &off, q_lin, q_quad, parts.rho[i], parts.c[i], dxq, phi, &mut qc);
+            // SAFETY: each particle index is visited once.
+            unsafe {
+                d.qd.set(i, qdi);
+                for a in 0..3 {
+                    d.n[a].set(i, nv[a]);
+                }
+            }
+            if qdi != 0.0 {
+                let t = v * qdi;
+                for k in 0..8 {
+                    let gk = st.gs[k];
+                    let gn = t * (nv[0] * gk[0] + nv[1] * gk[1] + nv[2] * gk[2]);
+                    // SAFETY: as below.
+                    let nd = unsafe { np.at(st.base + off[k]) };
+                    for a in 0..3 {
+                        nd.f[a] += gn * nv[a];
+                    }
+                }
+            }
+        }
+        let qi = qc + expansion_viscosity(q_exp, parts.rho[i], parts.c[i], if q_exp > 0.0 && div > 0.0 { limited_expansion(g, np, &off, &inv, &st) } else { 0.0 }, dxq);
         // SAFETY: each particle index is visited once.
         unsafe { qp.set(i, qi) };
-        let v = parts.volume(i);
         let pt = v * (parts.p[i] + qi);
         match dev {
             None => {
@@ -1002,6 +1128,11 @@ struct MainCtx<'a> {
     mats: &'a [u16],
     dev: Option<([SyncPtr; 6], SyncPtr)>,
     q: &'a [f64],
+    /// The directional viscosity's q_dir and n per particle ([`DirectionalQ`]).
+    qdir: Option<(&'a [f64], [&'a [f64]; 3])>,
+    /// With floored nodes: their flags and the particle velocities u^n (before
+    /// `flip_velocities`), for the kinetic power at floored nodes ([`main_step_with`]).
+    musl: Option<(&'a [u8], [&'a [f64]; 3])>,
     dt: f64,
     hook: Option<&'a dyn DeviatorUpdate>,
     flip: Option<f64>,
@@ -1026,7 +1157,7 @@ unsafe fn main_chunk_avx2(cx: &MainCtx<'_>, c: usize) -> Option<Violation> {
 /// (only from `main_chunk_avx2`). Returns the chunk's first violation.
 #[inline(always)]
 fn main_chunk_impl<const V: bool>(cx: &MainCtx<'_>, c: usize) -> Option<Violation> {
-    let MainCtx { g, off, inv, len, v, x, h, rho, e, up, pr, temp, mats, dev, q, dt, hook, flip } = *cx;
+    let MainCtx { g, off, inv, len, v, x, h, rho, e, up, pr, temp, mats, dev, q, qdir, musl, dt, hook, flip } = *cx;
     let mut first: Option<Violation> = None;
     for i in c * CHUNK..((c + 1) * CHUNK).min(len) {
         // SAFETY: every particle index belongs to exactly one chunk.
@@ -1040,7 +1171,34 @@ fn main_chunk_impl<const V: bool>(cx: &MainCtx<'_>, c: usize) -> Option<Violatio
             let cs = if V { corner_sums_avx2(v, &st, &off, dev.is_some()) } else { corner_sums_scalar(v, &st, &off, dev.is_some()) };
             #[cfg(not(target_arch = "x86_64"))]
             let cs = corner_sums_scalar(v, &st, &off, dev.is_some());
-            let CornerSums { ug, w, acc, l, lb } = cs;
+            let CornerSums { ug, mut w, acc, l, lb } = cs;
+            if let Some((clip, u0)) = musl {
+                // at floored nodes the kinetic power a·ū_n becomes a·ū_p on the open
+                // components: ū_n is there the mass-weighted mean of the ū_p (MUSL), so
+                // the sum over particles is unchanged, and the particle's share is its
+                // own kinetic-energy change
+                // (not on the normal of a wall face: `wall_clip_momentum` may have changed
+                // u^n there)
+                let ub = [0.5 * (u0[0][i] + up[0].get(i)), 0.5 * (u0[1][i] + up[1].get(i)), 0.5 * (u0[2][i] + up[2].get(i))];
+                let (sx, sxy) = (g.n[0] + 1, (g.n[0] + 1) * (g.n[1] + 1));
+                for k in 0..8 {
+                    let j = st.base + off[k];
+                    let cj = *clip.get_unchecked(j);
+                    if cj & FLOORED == 0 {
+                        continue;
+                    }
+                    let ix = [j % sx, (j % sxy) / sx, j / sxy];
+                    let nd = v.get_unchecked(j);
+                    let mut dw = 0.0;
+                    for a in 0..3 {
+                        let wall = g.boundary[a] == Boundary::Wall && (ix[a] == 0 || ix[a] == g.n[a]);
+                        if cj & (1u8 << a) == 0 && !wall {
+                            dw += nd.f[a] * (ub[a] - nd.ub[a]);
+                        }
+                    }
+                    w += st.s[k] * dw;
+                }
+            }
             if let Some(pic) = flip {
                 for a in 0..3 {
                     let fl = up[a].get(i) + dt * acc[a];
@@ -1060,6 +1218,20 @@ fn main_chunk_impl<const V: bool>(cx: &MainCtx<'_>, c: usize) -> Option<Violatio
                     + sdev[3] * (lb[0][1] + lb[1][0])
                     + sdev[4] * (lb[1][2] + lb[2][1])
                     + sdev[5] * (lb[2][0] + lb[0][2]);
+            }
+            if let Some((qd, nd)) = qdir {
+                let qdi = qd[i];
+                if qdi != 0.0 {
+                    // −q_dir n·L̄·n, L̄ of ū: Σ_k (n·ū_k)(n·∇S_k), as the node forces
+                    let nv = [nd[0][i], nd[1][i], nd[2][i]];
+                    let mut en = 0.0;
+                    for k in 0..8 {
+                        let u = v.get_unchecked(st.base + off[k]).ub;
+                        let gk = st.gs[k];
+                        en += (nv[0] * u[0] + nv[1] * u[1] + nv[2] * u[2]) * (nv[0] * gk[0] + nv[1] * gk[1] + nv[2] * gk[2]);
+                    }
+                    work -= qdi * en;
+                }
             }
             let en = e.get(i) + dt * (work / r0 + w);
             e.set(i, en);
@@ -1108,7 +1280,23 @@ fn main_chunk_impl<const V: bool>(cx: &MainCtx<'_>, c: usize) -> Option<Violatio
 /// Returns the first violation (lowest particle index) if any.
 #[allow(clippy::too_many_arguments)]
 pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64, hook: Option<&dyn DeviatorUpdate>, flip: Option<f64>) -> Option<Violation> {
+    main_step_with(g, parts, n, q, None, None, dt, hook, flip)
+}
+
+/// [`main_step`] with the directional viscosity's stress (q_dir, n) of [`DirectionalQ`],
+/// and, with `u_old` = the particle velocities u^n saved before `flip_velocities` (floored
+/// nodes, `musl_floored_nodes` done), the kinetic power at floored nodes taken with the
+/// particle's own mid-step velocity ū_p = (u_p^n + u_p^{n+1})/2 on their open components:
+/// Σ_p S_np m_p ū_p = M_n ū_n there (both node velocities are mass-weighted means of the
+/// particles'), so the total is the same and total energy stays exact, while each
+/// particle's share equals its own kinetic-energy change m_p Σ_n S_np a_n·ū_p. Without
+/// it the per-particle split of the total-energy update is exact only in the sum, and
+/// cold fast gas (e ≪ u²/2) leaving a wall went below zero internal energy
+/// (validation/hydro-noh, spherical Noh at 16³).
+#[allow(clippy::too_many_arguments)]
+pub fn main_step_with(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], qdir: Option<(&[f64], [&[f64]; 3])>, u_old: Option<[&[f64]; 3]>, dt: f64, hook: Option<&dyn DeviatorUpdate>, flip: Option<f64>) -> Option<Violation> {
     let len = parts.len();
+    let musl = if n.floored && flip.is_none() { u_old.map(|u| (&n.clip[..], u)) } else { None };
     let cx = MainCtx {
         g,
         off: corner_offsets(g),
@@ -1125,6 +1313,8 @@ pub fn main_step(g: &Grid, parts: &mut Particles, n: &Nodes, q: &[f64], dt: f64,
         mats: &parts.material,
         dev: parts.strength.as_mut().map(|s| (std::array::from_fn(|k| SyncPtr(s.s[k].as_mut_ptr())), SyncPtr(s.eps_p.as_mut_ptr()))),
         q,
+        qdir,
+        musl,
         dt,
         hook,
         flip,

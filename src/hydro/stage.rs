@@ -22,6 +22,15 @@ pub struct HydroParams {
     /// Sod's L1 falls from 1.94/1.09% to 1.60/0.93% at 100/200 cells, but the observed order
     /// between them is 0.795 < 0.8); scenes default to true (`[numerics] q_limiter`).
     pub q_limiter: bool,
+    /// Directional compression viscosity (`hydro::DirectionalQ`): q acts as a uniaxial
+    /// stress along the density gradient, on the normal strain rate n·∇u·n, not on ∇·u.
+    /// Default false (`[numerics] q_directional`).
+    pub q_directional: bool,
+    /// Kinetic power at floored nodes from the particle's own mid-step velocity
+    /// (`hydro::main_step_with`): same total energy, a per-particle split that follows each
+    /// particle's kinetic-energy change there. Default false (measured only on the hydro
+    /// validation cases: spherical Noh 16³ energy error 2.75e-12 → 1.85e-12, floors remain).
+    pub floored_particle_power: bool,
     /// Fraction of the grid velocity (PIC) blended into the particle velocity update; 0 is
     /// the paper's pure momentum-equation (FLIP) update. Default 0 (Sod: 0.05 raises L1 by
     /// ~10%); kinetic energy a blend removes stays in the total energy as heat.
@@ -43,7 +52,7 @@ pub struct HydroParams {
 
 impl Default for HydroParams {
     fn default() -> Self {
-        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, q_limiter: false, q_exp: 0.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25, sliver_fraction: 1e-3 }
+        HydroParams { cfl: 0.4, q_lin: 0.5, q_quad: 2.0, q_limiter: false, q_directional: false, floored_particle_power: false, q_exp: 0.0, pic_fraction: 0.0, floors: Floors::default(), node_volume_floor: 0.25, sliver_fraction: 1e-3 }
     }
 }
 
@@ -99,6 +108,11 @@ pub struct HydroStage {
     rho_ref: Vec<f64>,
     nodes: Nodes,
     q: Vec<f64>,
+    /// Directional viscosity (when `q_directional`): node densities, q_dir and n per
+    /// particle.
+    qdir: (Vec<f64>, Vec<f64>, [Vec<f64>; 3]),
+    /// Particle velocities u^n when some node is floored (`main_step_with`).
+    u_old: [Vec<f64>; 3],
     scratch: RemapScratch,
     window: RemapWindow,
     /// Wall-clock seconds spent in: remap, EOS, scatter mass/momentum, scatter force,
@@ -138,6 +152,8 @@ impl HydroStage {
             rho_ref: materials.iter().map(|m| m.density).collect(),
             nodes: Nodes::new(grid),
             q: Vec::new(),
+            qdir: Default::default(),
+            u_old: Default::default(),
             scratch: RemapScratch::default(),
             window: RemapWindow::default(),
             fallbacks: 0,
@@ -216,13 +232,27 @@ impl HydroStage {
         if let Some(c) = self.carried.as_ref() {
             c.restore_momentum(n);
         }
+        let dirq = self.params.q_directional;
+        if dirq {
+            node_densities(n, &mut self.qdir.0);
+            self.qdir.1.resize(parts.len(), 0.0);
+            for d in self.qdir.2.iter_mut() {
+                d.resize(parts.len(), 0.0);
+            }
+        }
         wall_clip_momentum(grid, &mut n.v);
         node_velocities(grid, n, self.params.node_volume_floor);
         if let Some(c) = self.carried.as_mut() {
             let hook = if parts.strength.is_some() { self.hook.as_deref() } else { None };
             c.stiffness_masses(grid, parts, &self.scratch.cell_start, hook, dt, n);
         }
-        scatter_force(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad, self.params.q_limiter, self.params.q_exp);
+        let dir = if dirq {
+            let (rn, qd, [d0, d1, d2]) = &mut self.qdir;
+            Some(DirectionalQ { rho_n: rn, qd, dir: [d0, d1, d2] })
+        } else {
+            None
+        };
+        scatter_force_with(grid, parts, &self.scratch.cell_start, n, &mut self.q, self.params.q_lin, self.params.q_quad, self.params.q_limiter, self.params.q_exp, dir);
         fold_periodic(grid, &mut n.v, |a, b| {
             for k in 0..3 {
                 both(&mut a.f[k], &mut b.f[k]);
@@ -237,15 +267,25 @@ impl HydroStage {
         let t3 = std::time::Instant::now();
         let hook = if parts.strength.is_some() { self.hook.as_deref() } else { None };
         let pic = self.params.pic_fraction;
+        let qdir = if dirq { Some((&self.qdir.1[..], [&self.qdir.2[0][..], &self.qdir.2[1][..], &self.qdir.2[2][..]])) } else { None };
         let r = if let Some(c) = self.carried.as_mut() {
             c.keep_new_velocities(n);
-            main_step(grid, parts, n, &self.q, dt, hook, None)
+            main_step_with(grid, parts, n, &self.q, qdir, None, dt, hook, None)
+        } else if n.floored && self.params.floored_particle_power {
+            for a in 0..3 {
+                self.u_old[a].clear();
+                self.u_old[a].extend_from_slice(&parts.u[a]);
+            }
+            flip_velocities(grid, parts, n, dt, pic);
+            musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
+            let u0 = [&self.u_old[0][..], &self.u_old[1][..], &self.u_old[2][..]];
+            main_step_with(grid, parts, n, &self.q, qdir, Some(u0), dt, hook, None)
         } else if n.floored {
             flip_velocities(grid, parts, n, dt, pic);
             musl_floored_nodes(grid, parts, &self.scratch.cell_start, n);
-            main_step(grid, parts, n, &self.q, dt, hook, None)
+            main_step_with(grid, parts, n, &self.q, qdir, None, dt, hook, None)
         } else {
-            main_step(grid, parts, n, &self.q, dt, hook, Some(pic))
+            main_step_with(grid, parts, n, &self.q, qdir, None, dt, hook, Some(pic))
         };
         let t4 = std::time::Instant::now();
         self.timings[2] += (t1 - t0).as_secs_f64();

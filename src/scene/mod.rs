@@ -221,6 +221,9 @@ pub struct Numerics {
     /// in smooth compression such as convergent flow (`hydro::christensen_psi`). Default false,
     /// as in the validation cases (`HydroParams`): what runs by default is what is validated.
     pub q_limiter: bool,
+    /// Directional compression viscosity (`hydro::DirectionalQ`): q acts along the density
+    /// gradient on the normal strain rate, not on ∇·u. Default false.
+    pub q_directional: bool,
     /// Linear viscosity coefficient in expansion Q_e (`hydro::expansion_viscosity`, with
     /// Christensen's limiter); None: 1.0 when strength or damage runs (it damps the
     /// tension ringing behind release fronts that would fracture early), 0 otherwise.

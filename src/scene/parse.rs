@@ -1017,7 +1017,7 @@ fn sub_or_empty<'a>(ctx: &Ctx<'a>, root: &Tab<'a>, key: &str) -> Option<Tab<'a>>
 
 fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
     let t = sub_or_empty(ctx, root, "numerics")?;
-    ctx.check_keys(&t, &["cfl", "end_time", "rays", "resolution", "q_linear", "q_quadratic", "q_limiter", "q_expansion", "max_retries", "ringdown_fraction", "steady_tolerance", "thermal_steps", "dynamic_pulses", "quasi_static", "damping_time", "quasi_static_tolerance", "quasi_static_max_steps"]);
+    ctx.check_keys(&t, &["cfl", "end_time", "rays", "resolution", "q_linear", "q_quadratic", "q_limiter", "q_directional", "q_expansion", "max_retries", "ringdown_fraction", "steady_tolerance", "thermal_steps", "dynamic_pulses", "quasi_static", "damping_time", "quasi_static_tolerance", "quasi_static_max_steps"]);
     let cfl = ctx.opt(&t, "cfl", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(0.4);
     if cfl > 1.0 {
         ctx.error(ctx.get(&t, "cfl").unwrap(), format!("`numerics.cfl`: must not exceed 1 (explicit stability), got {cfl}"));
@@ -1049,6 +1049,7 @@ fn read_numerics<'a>(ctx: &Ctx<'a>, root: &Tab<'a>) -> Option<Numerics> {
         q_linear: ctx.opt(&t, "q_linear", |v, p| ctx.non_negative(v, DIMENSIONLESS, p)).unwrap_or(0.2),
         q_quadratic: ctx.opt(&t, "q_quadratic", |v, p| ctx.non_negative(v, DIMENSIONLESS, p)).unwrap_or(1.5),
         q_limiter: ctx.opt(&t, "q_limiter", |v, p| ctx.boolean(v, p)).unwrap_or(false),
+        q_directional: ctx.opt(&t, "q_directional", |v, p| ctx.boolean(v, p)).unwrap_or(false),
         q_expansion: ctx.opt(&t, "q_expansion", |v, p| ctx.non_negative(v, DIMENSIONLESS, p)),
         max_retries: ctx.opt(&t, "max_retries", |v, p| ctx.count(v, p)).unwrap_or(8),
         ringdown_fraction: ctx.opt(&t, "ringdown_fraction", |v, p| ctx.positive(v, DIMENSIONLESS, p)).unwrap_or(0.01),

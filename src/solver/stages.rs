@@ -69,7 +69,7 @@ pub fn hydro(s: &Scene, plan: &Plan, _eos: &[EosModel]) -> Result<Box<dyn Stage>
 /// The scene's hydro stage on grid `g` (the whole grid or a rank's slab of it).
 fn hydro_on(s: &Scene, plan: &Plan, g: &crate::grid::Grid) -> Result<HydroStage, String> {
     let q_exp = s.numerics.q_expansion.unwrap_or(if plan.strength || plan.damage { Q_EXPANSION_SOLID } else { 0.0 });
-    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, q_limiter: s.numerics.q_limiter, q_exp, ..HydroParams::default() };
+    let params = HydroParams { cfl: s.numerics.cfl, q_lin: s.numerics.q_linear, q_quad: s.numerics.q_quadratic, q_limiter: s.numerics.q_limiter, q_directional: s.numerics.q_directional, q_exp, ..HydroParams::default() };
     let mut h = HydroStage::new(g, &s.target.materials, params)?;
     if plan.strength {
         h = h.with_deviator(Box::new(StrengthHook::new(&s.target.materials)?));

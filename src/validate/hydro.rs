@@ -762,14 +762,27 @@ pub fn noh_spherical_limited(level: usize) -> Result<Vec<Metric>, String> {
     noh_spherical_with(level, true)
 }
 
+/// Spherical Noh with the directional compression viscosity (`HydroParams::q_directional`,
+/// `hydro::DirectionalQ`) and Christensen's limiter on its isotropic part, same metrics
+/// and tolerances as `noh_spherical` (case "noh-spherical-directional"), with
+/// `HydroParams::floored_particle_power`.
+pub fn noh_spherical_directional(level: usize) -> Result<Vec<Metric>, String> {
+    noh_spherical_params(level, "noh-spherical-directional", HydroParams { q_limiter: true, q_directional: true, floored_particle_power: true, ..HydroParams::default() })
+}
+
 fn noh_spherical_with(level: usize, limiter: bool) -> Result<Vec<Metric>, String> {
+    let case = if limiter { "noh-spherical-limited" } else { "noh-spherical" };
+    noh_spherical_params(level, case, HydroParams { q_limiter: limiter, ..HydroParams::default() })
+}
+
+fn noh_spherical_params(level: usize, case: &str, params: HydroParams) -> Result<Vec<Metric>, String> {
     let t0 = Instant::now();
     let n = 16 << level;
     let gamma = 5.0 / 3.0;
     let dx = 1.0 / n as f64;
     let mut g = Grid::new([0.0; 3], [dx; 3], [n; 3]);
     g.boundary = [Boundary::Wall; 3];
-    let mut stage = HydroStage::new(&g, &[gas(gamma)], HydroParams { q_limiter: limiter, ..HydroParams::default() })?;
+    let mut stage = HydroStage::new(&g, &[gas(gamma)], params)?;
     let mut p = fill(&g, &stage.eos, |x| {
         let r = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
         Some(CellInit { body: 0, material: 0, rho: 1.0, e_internal: 1e-6, u: [-x[0] / r, -x[1] / r, -x[2] / r] })
@@ -797,7 +810,6 @@ fn noh_spherical_with(level: usize, limiter: bool) -> Result<Vec<Metric>, String
     let rt = t0.elapsed().as_secs_f64();
     let res = format!("{n}^3 octant ({steps} steps)");
     let de = rel(after.energy, before.energy);
-    let case = if limiter { "noh-spherical-limited" } else { "noh-spherical" };
     Ok(vec![
         metric(case, &res, g.cells(), rt, "post_shock_density_mean", mean, 64.0, rel(mean, 64.0), if n >= 64 { 0.25 } else { f64::INFINITY }),
         metric(case, &res, g.cells(), rt, "energy_rel_error", de, 0.0, de, 1e-12),

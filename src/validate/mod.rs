@@ -28,6 +28,7 @@ pub fn cases() -> Vec<Case> {
         c("hydro-noh", false, None, hydro::noh),
         c("hydro-noh-spherical", false, None, hydro::noh_spherical),
         c("hydro-noh-spherical-limited", false, None, hydro::noh_spherical_limited),
+        c("hydro-noh-spherical-directional", false, None, hydro::noh_spherical_directional),
         c("hydro-sphere", false, None, hydro::translating_sphere),
         c("hydro-stiff-contact", false, None, hydro::stiff_contact),
         c("hydro-extremes", false, None, hydro::extremes),
