@@ -51,18 +51,19 @@ pub fn main(a: CheckArgs) -> i32 {
     print!("{}", s.to_toml());
     print!("{}", summary(&s, &plan));
     if let Some(r) = a.ranks {
-        print!("{}", crate::parallel::describe_decomposition(&s.target.domain.grid(), r));
         print!("{}", crate::parallel::slab::describe(&s.target.domain.grid(), r, &plan, crate::solver::init::count_particles(&s)));
         if plan.hydro {
             let g = s.target.domain.grid();
-            let mut layers = vec![0usize; g.n[2]];
+            // the initial particles per cell (by the cell of the centre)
+            let mut n = vec![0u32; g.cells()];
             if let Ok(eos) = crate::solver::init::build_eos(&s) {
                 let p = crate::solver::init::particles(&s, &eos);
-                for &z in &p.x[2] {
-                    layers[(((z - g.origin[2]) / g.dx[2]).floor().max(0.0) as usize).min(g.n[2] - 1)] += 1;
+                for i in 0..p.len() {
+                    let c: [usize; 3] = std::array::from_fn(|a| (((p.x[a][i] - g.origin[a]) / g.dx[a]).floor().max(0.0) as usize).min(g.n[a] - 1));
+                    n[g.idx(c[0], c[1], c[2])] += 1;
                 }
             }
-            print!("{}", crate::parallel::dist::describe(&g, r, &layers, plan.strength, plan.damage));
+            print!("{}", crate::parallel::dist::describe(&g, r, &n, plan.strength, plan.damage));
         }
     }
     0

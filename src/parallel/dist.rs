@@ -1,26 +1,28 @@
 //! The distributed state of `fpic run` under mpirun (issue 9): during the dynamic phase
-//! of a pulse each rank holds only the particles of its z slab plus `HALO_GHOST` ghost
-//! layers of each neighbour's (`slab::Halo::for_run`), runs the deposition, the whole
-//! hydro step (split/merge, EOS, preliminary and main step with strength), damage and the
-//! EOS refresh on them, and refreshes the ghosts from its neighbours after every step.
-//! The rank's grid spans its slab's layers only (`Slab::grid_in_place`: the hydro's node
-//! arrays, cell ranges and remap scratch scale with the slab), in the whole grid's
-//! coordinates, so its arithmetic is that of one rank.
-//! The ghosts are then exact copies of the neighbours' own particles (every field is
-//! sent), so anything computed per cell on the rank's store is right on its own cells,
-//! and a maximum over its store is a maximum over own particles and copies.
+//! of a pulse each rank holds only the particles of its box of a px × py × pz block
+//! decomposition (`block`: the fewest ghost cells, or `FPIC_BLOCKS`; z slabs are
+//! 1 × 1 × P) plus `HALO_GHOST` ghost layers of cells on each side with a neighbour, runs
+//! the deposition, the whole hydro step (split/merge, EOS, preliminary and main step with
+//! strength), damage and the EOS refresh on them, and refreshes the ghosts from its
+//! neighbours after every step (`block::BlockHalo`: x, then y, then z).
+//! The rank's grid spans its box only (`Block::grid`: the hydro's node arrays, cell ranges
+//! and remap scratch scale with the box), in the whole grid's coordinates, so its
+//! arithmetic is that of one rank.
+//! The ghosts are exact copies of the neighbours' own particles (every field is sent), so
+//! anything computed per cell on the rank's store is right on its own cells, and a
+//! maximum over its store is a maximum over own particles and copies.
 //!
 //! Global quantities: dt is the minimum of the ranks' CFL limits (a tie goes to the lower
-//! rank, whose particle comes first in the one-rank order); maxima are folded over the
-//! ranks; sums (energies, the energy given by the beam, the boundary losses) are the
-//! ranks' own-particle sums added in rank order — the same terms as on one rank in
-//! another order, so they differ from it at round-off (documented in docs/mpi.md); cell
-//! fields (the matter the rays see, peak maps, snapshots) are assembled from every rank's
-//! own cells (contiguous in the cell order: z is the slowest index). At the end of the
-//! phase (and for a checkpoint) the own particles are gathered in rank order, which is the
-//! one-rank particle order, with the per-cell ranges of the whole grid.
+//! rank); maxima are folded over the ranks; sums (energies, the energy given by the beam,
+//! the boundary losses) are the ranks' own-particle sums added in rank order — the same
+//! terms as on one rank in another order, so they differ from it at round-off (documented
+//! in docs/mpi.md); cell fields (the matter the rays see, peak maps, snapshots) are
+//! assembled from every rank's own cells, row by row. At the end of the phase (and for a
+//! checkpoint) the own particles are gathered in the one-rank particle order (by cell of
+//! the whole grid), with the per-cell ranges of the whole grid.
 
-use super::slab::{copy_runs, local_cell_start, plan_axis, runs, Halo, HALO_GHOST};
+use super::block::{self, BlockHalo, Region};
+use super::slab::{copy_runs, Halo};
 use super::{world, Comm};
 use crate::grid::{Boundary, Grid};
 use crate::hydro::stage::particle_state;
@@ -42,71 +44,110 @@ pub trait Spread {
     fn sum(&self, x: f64) -> f64;
 }
 
-/// The own particles of the rank's store: a range once the store is sorted by cell (after
-/// the first step), else a mask by the layer of the particle's centre.
+/// The own particles of the rank's store: index runs (ascending) once the store is sorted
+/// by cell (after the first step), else a mask by the cell of the particle's centre.
 enum Own {
-    Range(Range<usize>),
+    Runs(Vec<Range<usize>>),
     Mask(Vec<bool>),
 }
 
 /// A rank's part of the distributed state and its hydro stage.
 pub struct Distributed {
     comm: Rc<dyn Comm>,
-    halo: Halo,
-    /// The rank's grid: its slab's layers `glo..ghi` (own and ghost) in the whole grid's
-    /// coordinates (`Slab::grid_in_place`).
+    halo: BlockHalo,
+    /// The rank's grid: its box's cells `glo..ghi` (own and ghost) in the whole grid's
+    /// coordinates (`Block::grid`).
     lg: Grid,
+    /// The whole grid.
+    whole: Grid,
     hydro: HydroStage,
     own: Own,
-    /// Cells per z layer.
-    layer: usize,
     /// The state is distributed now (between `scatter` and `gather`).
     pub active: bool,
 }
 
+/// The block decomposition of a grid's dynamic phase on `ranks` ranks (the reason when
+/// there is none): `block::dims` (the fewest ghost cells, or `FPIC_BLOCKS`), every cut
+/// axis non-periodic with blocks of at least `HALO_GHOST` + 1 cells.
+pub fn plan_dims(grid: &Grid, ranks: usize) -> Result<[usize; 3], String> {
+    block::dims(grid, ranks)
+}
+
 /// Whether a grid's dynamic phase can run on a distributed state on `ranks` ranks (the
-/// reason when not): the slabs must cut a non-periodic z, the longest non-periodic axis,
-/// into blocks of at least `HALO_GHOST` + 1 layers.
+/// reason when not).
 pub fn plan(grid: &Grid, ranks: usize) -> Result<(), String> {
-    let a = plan_axis(grid, ranks)?;
-    if a != 2 {
-        return Err(format!("the slabs cut {} (the distributed state cuts z)", ["x", "y", "z"][a]));
-    }
-    Halo::for_run(grid, ranks, 0, HALO_GHOST).map(|_| ())
+    plan_dims(grid, ranks).map(|_| ())
+}
+
+/// Whether the cell (i, j, k) of `g` lies in region `r` (whole-grid indices).
+fn inside(r: &Region, c: [usize; 3]) -> bool {
+    (0..3).all(|a| r[a].contains(&c[a]))
 }
 
 impl Distributed {
     /// The distributed state of the calling rank when the run is under mpirun with more
-    /// than one rank and `plan` allows it; `make(grid)` builds a hydro stage.
+    /// than one rank and `plan` allows it; `make(grid)` builds a hydro stage. An
+    /// `FPIC_BLOCKS` that does not fit the grid is an error.
     pub fn for_run(grid: &Grid, make: impl Fn(&Grid) -> Result<HydroStage, String>) -> Result<Option<Distributed>, String> {
         let comm = world();
-        if comm.size() == 1 || plan(grid, comm.size()).is_err() {
+        if comm.size() == 1 {
             return Ok(None);
         }
-        let halo = Halo::for_run(grid, comm.size(), comm.rank(), HALO_GHOST)?;
-        let lg = halo.slab.grid_in_place(grid);
+        let dims = match plan_dims(grid, comm.size()) {
+            Ok(d) => d,
+            Err(e) if std::env::var("FPIC_BLOCKS").is_ok_and(|v| !v.trim().is_empty()) => return Err(e),
+            Err(_) => return Ok(None),
+        };
+        let halo = BlockHalo::new(grid, dims, comm.rank())?;
+        let lg = halo.block.grid(grid);
         let hydro = make(&lg)?;
-        Ok(Some(Distributed { comm, halo, lg, hydro, own: Own::Mask(vec![]), layer: grid.n[0] * grid.n[1], active: false }))
+        Ok(Some(Distributed { comm, halo, lg, whole: grid.clone(), hydro, own: Own::Mask(vec![]), active: false }))
     }
 
-    /// Keep of the replicated `st.particles` only the rank's slab with its ghost layers.
+    /// The decomposition (px, py, pz).
+    pub fn dims(&self) -> [usize; 3] {
+        self.halo.blocks.dims
+    }
+
+    /// Bytes sent per exchange so far (mean), by phase x, y, z, and the exchanges.
+    pub fn traffic(&self) -> ([f64; 3], u64) {
+        let n = self.halo.exchanges.max(1) as f64;
+        (self.halo.sent_by_axis.map(|b| b as f64 / n), self.halo.exchanges)
+    }
+
+    /// Keep of the replicated `st.particles` only the rank's box with its ghost layers.
     /// `whole_cs`: the per-cell ranges of the whole grid's last remap (empty before the
     /// first), which the rank's first remap continues from as one rank's does.
     pub fn scatter(&mut self, st: &mut State, whole_cs: &[u32]) {
         let g = &st.grid;
-        let sl = self.halo.slab;
-        let (lo, hi, end, glo) = (sl.lo as usize, sl.hi as usize, sl.ghi as usize, sl.glo as usize);
-        let start = lo - lo.min(HALO_GHOST);
+        let b = self.halo.block;
+        let filled = b.filled();
+        let own = b.own();
         let mut local = Particles::default();
         if whole_cs.len() == g.cells() + 1 {
-            copy_runs(&st.particles, &runs(g, whole_cs, 2, start..end), &mut local);
-            let cs = local_cell_start(g, whole_cs, 2, start..end, glo..end);
-            self.own = Own::Range(cs[(lo - glo) * self.layer] as usize..cs[(hi - glo) * self.layer] as usize);
+            copy_runs(&st.particles, &block::runs(g, whole_cs, &filled), &mut local);
+            let lg = &self.lg;
+            let mut cs = Vec::with_capacity(lg.cells() + 1);
+            let mut at = 0u32;
+            for k in 0..lg.n[2] {
+                for j in 0..lg.n[1] {
+                    for i in 0..lg.n[0] {
+                        cs.push(at);
+                        let w = [i + b.glo[0], j + b.glo[1], k + b.glo[2]];
+                        if inside(&filled, w) {
+                            let q = g.idx(w[0], w[1], w[2]);
+                            at += whole_cs[q + 1] - whole_cs[q];
+                        }
+                    }
+                }
+            }
+            cs.push(at);
+            self.own = Own::Runs(self.halo.own_runs(lg, &cs));
             self.hydro.set_cache(cs);
         } else {
             let p = &st.particles;
-            let layer_of = |i: usize| (((p.x[2][i] - g.origin[2]) / g.dx[2]).floor().max(0.0) as usize).min(g.n[2] - 1);
-            let keep: Vec<usize> = (0..p.len()).filter(|&i| (start..end).contains(&layer_of(i))).collect();
+            let cell_of = |i: usize| -> [usize; 3] { std::array::from_fn(|a| (((p.x[a][i] - g.origin[a]) / g.dx[a]).floor().max(0.0) as usize).min(g.n[a] - 1)) };
+            let keep: Vec<usize> = (0..p.len()).filter(|&i| inside(&filled, cell_of(i))).collect();
             let mut rs: Vec<Range<usize>> = Vec::new();
             for &i in &keep {
                 match rs.last_mut() {
@@ -115,7 +156,7 @@ impl Distributed {
                 }
             }
             copy_runs(p, &rs, &mut local);
-            self.own = Own::Mask(keep.iter().map(|&i| (lo..hi).contains(&layer_of(i))).collect());
+            self.own = Own::Mask(keep.iter().map(|&i| inside(&own, cell_of(i))).collect());
             self.hydro.set_cache(Vec::new());
         }
         st.particles = local;
@@ -199,53 +240,73 @@ impl Distributed {
             return Err("distributed state: no remap ranges to exchange".into());
         }
         self.halo.exchange(&*self.comm, &self.lg, &mut st.particles, &mut cs)?;
-        self.own = Own::Range(self.halo.own(&self.lg, &cs));
+        self.own = Own::Runs(self.halo.own_runs(&self.lg, &cs));
         self.hydro.set_cache(cs);
         Ok(())
     }
 
-    /// Every rank's own particles in rank order (the one-rank order) on every rank, and
-    /// the whole grid's per-cell ranges (the cache of the replicated hydro). Streamed: the
-    /// ranks broadcast their own particles in turn and each message is decoded into the
-    /// whole store and dropped, so a rank holds the whole store and one rank's message at
-    /// once. `release`: the rank's store `p` is emptied after packing (the end of a
-    /// phase), else kept (a checkpoint).
+    /// Every rank's own particles in the one-rank order (by cell of the whole grid) on
+    /// every rank, and the whole grid's per-cell ranges (the cache of the replicated
+    /// hydro). The per-cell counts of the own cells are all-gathered first (4 bytes a
+    /// cell), which places every rank's particles in the whole store; then the particles
+    /// are streamed: the ranks broadcast their own particles in turn and each message is
+    /// decoded into the whole store and dropped, so a rank holds the whole store and one
+    /// rank's message at once. `release`: the rank's store `p` is emptied after packing
+    /// (the end of a phase), else kept (a checkpoint).
     pub fn gather(&self, p: &mut Particles, release: bool) -> Result<(Particles, Vec<u32>), String> {
         let cs = self.hydro.cell_start();
         if cs.len() != self.lg.cells() + 1 {
             return Err("distributed state: gathered before its first step".into());
         }
-        let sl = self.halo.slab;
-        let mut mine = self.halo.pack(&self.lg, p, cs, (sl.lo - sl.glo) as usize..(sl.hi - sl.glo) as usize);
+        let g = &self.whole;
+        let blocks = &self.halo.blocks.blocks;
+        let mut mine = Vec::new();
+        block::pack(&mut mine, p, &self.lg, cs, &self.halo.block.own_local());
         let like = p.clone_shape();
         if release {
             *p = p.clone_shape();
         }
-        let own = self.halo.own(&self.lg, cs).len();
-        let counts: Vec<usize> = self.comm.all_gather_f64(&[own as f64]).iter().map(|v| v.first().map_or(0, |&x| x as usize)).collect();
-        let total: usize = counts.iter().sum();
-        let mut whole = Halo::store_of(&like, total);
-        let nf = self.halo.message_fields(&like);
-        let mut wcs = Vec::with_capacity(self.layer * self.halo.slabs().last().map_or(0, |s| s.hi as usize) + 1);
-        let mut at = 0usize;
-        let me = self.comm.rank();
-        for (r, s) in self.halo.slabs().iter().enumerate() {
-            let cells = (s.hi - s.lo) as usize * self.layer;
-            let mut msg = if r == me { std::mem::take(&mut mine) } else { Vec::new() };
-            self.comm.broadcast_bytes(r, &mut msg);
-            let n = super::slab::message_particles(&msg, cells, nf, like.damage.is_some())?;
-            if n != counts[r] || at + n > total {
-                return Err(format!("distributed state: rank {r} sent {n} particles, announced {}", counts[r]));
+        let my_cells = block::volume(&self.halo.block.own());
+        let all = self.comm.all_gather_bytes(&mine[..4 * my_cells]);
+        // per-cell counts of the whole grid, then its ranges
+        let mut n = vec![0u32; g.cells()];
+        for (r, b) in blocks.iter().enumerate() {
+            let msg = all.get(r).map_or(&[][..], |m| &m[..]);
+            if msg.len() != 4 * block::volume(&b.own()) {
+                return Err(format!("distributed state: rank {r} sent the counts of {} cells, owns {}", msg.len() / 4, block::volume(&b.own())));
             }
-            self.halo.decode_into(&msg, cells, &mut whole, at..at + n);
-            let mut c = at as u32;
-            for k in super::slab::counts(&msg, cells) {
-                wcs.push(c);
-                c += k;
+            let mut it = block::counts(msg, msg.len() / 4);
+            for row in block::rows(g, &b.own()) {
+                for c in row {
+                    n[c] = it.next().unwrap_or(0);
+                }
             }
-            at += n;
+        }
+        let mut wcs = Vec::with_capacity(g.cells() + 1);
+        let mut at = 0u64;
+        for &k in &n {
+            wcs.push(at as u32);
+            at += u64::from(k);
+        }
+        if at > u64::from(u32::MAX / 2) {
+            return Err("distributed state: too many particles to gather".into());
         }
         wcs.push(at as u32);
+        drop(n);
+        let total = at as usize;
+        let mut whole = Halo::store_of(&like, total);
+        let me = self.comm.rank();
+        for (r, b) in blocks.iter().enumerate() {
+            let cells = block::volume(&b.own());
+            let mut msg = if r == me { std::mem::take(&mut mine) } else { Vec::new() };
+            self.comm.broadcast_bytes(r, &mut msg);
+            let np = block::message_particles(&msg, cells, &like)?;
+            let dst: Vec<Range<usize>> = block::rows(g, &b.own()).map(|c| wcs[c.start] as usize..wcs[c.end] as usize).collect();
+            if dst.iter().map(|x| x.len()).sum::<usize>() != np {
+                return Err(format!("distributed state: rank {r} sent {np} particles, announced otherwise"));
+            }
+            block::decode_into(&msg, cells, np, &mut whole, &dst);
+        }
         Ok((whole, wcs))
     }
 
@@ -265,10 +326,28 @@ impl Distributed {
 
     /// The whole grid's cell data (`ncomp` values per cell) from every rank's own cells.
     pub fn assemble(&self, v: &[f64], ncomp: usize) -> Vec<f64> {
-        let sl = self.halo.slab;
-        let r = sl.lo as usize * self.layer * ncomp..sl.hi as usize * self.layer * ncomp;
-        let bytes: Vec<u8> = v[r].iter().flat_map(|x| x.to_le_bytes()).collect();
-        self.comm.all_gather_bytes(&bytes).iter().flat_map(|b| b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect::<Vec<_>>()).collect()
+        self.assemble_with(v, ncomp, |x| x.to_le_bytes().to_vec(), |c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])), 8)
+    }
+
+    /// `assemble` for any cell value encoded in `w` bytes.
+    fn assemble_with<T: Copy + Default>(&self, v: &[T], ncomp: usize, enc: impl Fn(&T) -> Vec<u8>, dec: impl Fn(&[u8]) -> T, w: usize) -> Vec<T> {
+        let g = &self.whole;
+        let mut bytes = Vec::new();
+        for row in block::rows(g, &self.halo.block.own()) {
+            for x in &v[row.start * ncomp..row.end * ncomp] {
+                bytes.extend(enc(x));
+            }
+        }
+        let mut out = vec![T::default(); v.len()];
+        for (b, msg) in self.halo.blocks.blocks.iter().zip(self.comm.all_gather_bytes(&bytes)) {
+            let mut it = msg.chunks_exact(w).map(&dec);
+            for row in block::rows(g, &b.own()) {
+                for (o, x) in out[row.start * ncomp..row.end * ncomp].iter_mut().zip(&mut it) {
+                    *o = x;
+                }
+            }
+        }
+        out
     }
 
     /// Element-wise maxima over the ranks, folded in rank order.
@@ -344,15 +423,15 @@ impl Stage for Parked {
 
 impl Spread for Distributed {
     fn matter(&self, cm: CellMatter) -> CellMatter {
-        let sl = self.halo.slab;
-        let r = sl.lo as usize * self.layer..sl.hi as usize * self.layer;
-        let mat: Vec<u8> = cm.material[r].iter().flat_map(|m| m.to_le_bytes()).collect();
-        let material = self.comm.all_gather_bytes(&mat).iter().flat_map(|b| b.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect::<Vec<_>>()).collect();
+        let material = self.assemble_with(&cm.material, 1, |m| m.to_le_bytes().to_vec(), |c| u16::from_le_bytes([c[0], c[1]]), 2);
         CellMatter { mass: self.assemble(&cm.mass, 1), density: self.assemble(&cm.density, 1), material }
     }
     fn is_own(&self, i: usize) -> bool {
         match &self.own {
-            Own::Range(r) => r.contains(&i),
+            Own::Runs(r) => {
+                let k = r.partition_point(|x| x.end <= i);
+                r.get(k).is_some_and(|x| x.contains(&i))
+            }
             Own::Mask(m) => m.get(i).copied().unwrap_or(false),
         }
     }
@@ -379,33 +458,71 @@ fn grid_bytes(g: &Grid) -> usize {
     g.nodes() * (std::mem::size_of::<crate::hydro::Node>() + 1) + 8 * (g.cells() + 1)
 }
 
-/// Text for `fpic check --ranks N`: the distributed state of the dynamic phases on
-/// `ranks` ranks — per rank its z layers, its own particles and ghost copies and the
-/// bytes of its particle store, from the initial particles per z layer `layers` — or why
-/// the state stays replicated.
-pub fn describe(grid: &Grid, ranks: usize, layers: &[usize], strength: bool, damage: bool) -> String {
-    if let Err(why) = plan(grid, ranks) {
-        return format!("#   dynamic phase: replicated state on every rank ({why})\n");
-    }
+/// Text for `fpic check --ranks N`: the block decomposition of the dynamic phases on
+/// `ranks` ranks — per rank its box, its own particles and ghost copies, the bytes of its
+/// particle store and box grid and of its halo messages per step (by phase x, y, z), from
+/// the initial particles per cell `n` of the whole grid — and the same totals for every
+/// other valid factorisation; or why the state stays replicated.
+pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bool) -> String {
+    let dims = match plan_dims(grid, ranks) {
+        Ok(d) => d,
+        Err(why) => return format!("#   dynamic phase: replicated state on every rank ({why})\n"),
+    };
     let (pb, mb) = particle_bytes(strength, damage);
-    let total: usize = layers.iter().sum();
+    let total: usize = n.iter().map(|&k| k as usize).sum();
     let mib = |n: usize| n as f64 / 1048576.0;
-    let mut s = format!("#   dynamic phase: distributed state (parallel::dist), z slabs with {HALO_GHOST} ghost layers per side; one rank holds {total} particles, {:.2} MiB\n", mib(total * pb));
-    let (mut largest, mut largest_grid) = (0, 0);
-    for r in 0..ranks {
-        let sl = super::slab::Slab::new(grid, 2, ranks, r, HALO_GHOST);
-        let (lo, hi) = (sl.lo as usize, sl.hi as usize);
-        let (start, end) = (lo - lo.min(HALO_GHOST), sl.ghi as usize);
-        let own: usize = layers[lo..hi].iter().sum();
-        let ghosts: usize = layers[start..lo].iter().sum::<usize>() + layers[hi..end].iter().sum::<usize>();
-        let sent: usize = [(r > 0, lo..(lo + HALO_GHOST).min(hi)), (r + 1 < ranks, hi.saturating_sub(HALO_GHOST).max(lo)..hi)].into_iter().filter(|x| x.0).map(|x| layers[x.1].iter().sum::<usize>()).sum();
+    let in_region = |r: &Region| -> usize { block::rows(grid, r).map(|c| n[c].iter().map(|&k| k as usize).sum::<usize>()).sum() };
+    let overridden = std::env::var("FPIC_BLOCKS").is_ok_and(|v| !v.trim().is_empty());
+    let mut s = format!(
+        "#   dynamic phase: distributed state (parallel::dist), {} x {} x {} blocks ({}) with {} ghost layers on each side with a neighbour; one rank holds {total} particles, {:.2} MiB\n",
+        dims[0],
+        dims[1],
+        dims[2],
+        if overridden { "set by FPIC_BLOCKS" } else { "the fewest ghost cells; FPIC_BLOCKS=PXxPYxPZ overrides" },
+        super::slab::HALO_GHOST,
+        mib(total * pb)
+    );
+    let blocks = block::Blocks::new(grid, dims, super::slab::HALO_GHOST);
+    let (mut largest, mut largest_grid, mut out_total, mut out_max) = (0, 0, 0, 0);
+    for (r, b) in blocks.blocks.iter().enumerate() {
+        let own = in_region(&b.own());
+        let ghosts = in_region(&b.filled()) - own;
         largest = largest.max((own + ghosts) * pb);
-        let slab_grid = sl.grid_in_place(grid);
-        let gb = grid_bytes(&slab_grid);
+        let gb = grid_bytes(&b.grid(grid));
         largest_grid = largest_grid.max(gb);
-        s += &format!("#     rank {r:>4}: own z layers {lo}..{hi}, store {start}..{end}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; slab grid layers {}..{}, {:.2} MiB of node arrays and cell ranges; halo messages {:.2} MiB out per step\n", mib((own + ghosts) * pb), sl.glo, sl.ghi, mib(gb), mib(sent * mb + 4 * grid.n[0] * grid.n[1] * HALO_GHOST * 2));
+        let t = block::traffic(grid, &blocks, r, n, mb);
+        let out: usize = t.iter().sum();
+        out_total += out;
+        out_max = out_max.max(out);
+        let rg = |x: &Region| format!("x {}..{} y {}..{} z {}..{}", x[0].start, x[0].end, x[1].start, x[1].end, x[2].start, x[2].end);
+        s += &format!(
+            "#     rank {r:>4} {:?}: own cells {}, with ghosts {}: {own} own particles + {ghosts} ghost copies, {:.2} MiB; box grid {:.2} MiB of node arrays and cell ranges; halo messages out per step {:.3} MiB (x {:.3}, y {:.3}, z {:.3})\n",
+            b.coords,
+            rg(&b.own()),
+            rg(&b.filled()),
+            mib((own + ghosts) * pb),
+            mib(gb),
+            mib(out),
+            mib(t[0]),
+            mib(t[1]),
+            mib(t[2])
+        );
     }
-    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, slab grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, and the pulse's rays stay whole on every rank)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
-    s += "#     gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
+    s += &format!("#     ghost traffic per step: {:.3} MiB sent in all, {:.3} MiB by the busiest rank; {} ghost cells in all\n", mib(out_total), mib(out_max), block::total_ghost_cells(grid, dims));
+    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, box grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, and the pulse's rays stay whole on every rank)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
+    // the other factorisations, for comparison
+    let r = ranks.max(1);
+    for pz in (1..=r).rev().filter(|p| r % p == 0) {
+        for py in (1..=r / pz).rev().filter(|p| (r / pz) % p == 0) {
+            let d = [r / pz / py, py, pz];
+            if d == dims || block::check_dims(grid, r, d).is_err() {
+                continue;
+            }
+            let bl = block::Blocks::new(grid, d, super::slab::HALO_GHOST);
+            let t: Vec<usize> = (0..r).map(|q| block::traffic(grid, &bl, q, n, mb).iter().sum()).collect();
+            s += &format!("#     instead {} x {} x {}: {:.3} MiB sent per step in all, {:.3} MiB by the busiest rank; {} ghost cells\n", d[0], d[1], d[2], mib(t.iter().sum()), mib(t.iter().copied().max().unwrap_or(0)), block::total_ghost_cells(grid, d));
+        }
+    }
+    s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated; the conduction runs on z slabs\n";
     s
 }

@@ -5,8 +5,9 @@
 //! What runs distributed today (`mpirun -n P fpic run`, feature `mpi`): the beam
 //! deposition (rays split evenly over the ranks, per-cell deposits summed exactly as
 //! integer energy quanta) and the dynamic phases of the pulses on a distributed state
-//! (`dist`: each rank holds its z slab and ghost layers, `slab::Halo::for_run`, runs
-//! deposition, hydro with split/merge and strength, damage and EOS on them; dt,
+//! (`dist`: each rank holds its box of a px × py × pz block decomposition and ghost
+//! layers, `block::BlockHalo`, runs deposition, hydro with split/merge and strength,
+//! damage and EOS on them; dt,
 //! histories, peaks and criteria are reduced over the ranks; the state is gathered at the
 //! end of each phase). Between pulses the state is replicated; the conduction runs on the
 //! z slabs (`conduction`), the relaxation's hydro replicated. Rank 0 alone writes
@@ -18,6 +19,7 @@ use std::rc::Rc;
 
 #[cfg(feature = "mpi")]
 pub mod mpi;
+pub mod block;
 pub mod conduction;
 pub mod dist;
 pub mod slab;
@@ -172,32 +174,10 @@ pub fn share(n: usize, p: usize, r: usize) -> std::ops::Range<usize> {
     lo..hi
 }
 
-/// Ranks along x, y, z for `ranks` processes: the factorisation that minimises the
-/// total block surface (ghost traffic).
+/// Ranks along x, y, z for `ranks` processes: the valid factorisation with the fewest
+/// ghost cells (`block::auto_dims`), 1 × 1 × ranks when none is valid.
 pub fn factor(grid: &Grid, ranks: usize) -> [usize; 3] {
-    let mut best = ([1, 1, ranks.max(1)], f64::INFINITY);
-    let r = ranks.max(1);
-    for px in 1..=r {
-        if !r.is_multiple_of(px) {
-            continue;
-        }
-        for py in 1..=r / px {
-            if !(r / px).is_multiple_of(py) {
-                continue;
-            }
-            let pz = r / px / py;
-            let p = [px, py, pz];
-            if (0..3).any(|a| p[a] > grid.n[a]) {
-                continue;
-            }
-            let b: Vec<f64> = (0..3).map(|a| grid.n[a] as f64 / p[a] as f64).collect();
-            let surface = b[0] * b[1] + b[1] * b[2] + b[0] * b[2];
-            if surface < best.1 {
-                best = (p, surface);
-            }
-        }
-    }
-    best.0
+    block::auto_dims(grid, ranks).unwrap_or([1, 1, ranks.max(1)])
 }
 
 /// Cell range [lo, hi) of block `b` of `p` along an axis of `n` cells.
@@ -206,36 +186,6 @@ pub fn block_range(n: usize, p: usize, b: usize) -> (usize, usize) {
     let rem = n % p;
     let lo = b * base + b.min(rem);
     (lo, lo + base + usize::from(b < rem))
-}
-
-/// Text for `fpic check --ranks N`: the blocks and the ghost traffic per step.
-pub fn describe_decomposition(grid: &Grid, ranks: usize) -> String {
-    let p = factor(grid, ranks);
-    let mut s = format!("# decomposition for {ranks} ranks: {} x {} x {} blocks, {GHOST} ghost layers\n", p[0], p[1], p[2]);
-    let mut max_ghost = 0usize;
-    let mut total = 0usize;
-    for bz in 0..p[2] {
-        for by in 0..p[1] {
-            for bx in 0..p[0] {
-                let r = [block_range(grid.n[0], p[0], bx), block_range(grid.n[1], p[1], by), block_range(grid.n[2], p[2], bz)];
-                let n: Vec<usize> = r.iter().map(|x| x.1 - x.0).collect();
-                let mut ghost = 0;
-                for a in 0..3 {
-                    let faces = [bx, by, bz][a];
-                    let nb = usize::from(faces > 0) + usize::from(faces + 1 < p[a]);
-                    let (b1, b2) = ((a + 1) % 3, (a + 2) % 3);
-                    ghost += nb * GHOST * n[b1] * n[b2];
-                }
-                max_ghost = max_ghost.max(ghost);
-                total += ghost;
-                s += &format!("#   rank {:>4}: cells x {:?} y {:?} z {:?} ({} cells), ghost cells {}\n", bx + p[0] * (by + p[1] * bz), r[0], r[1], r[2], n[0] * n[1] * n[2], ghost);
-            }
-        }
-    }
-    // a hydro exchange moves ~10 f64 per ghost cell (velocity, pressure, density, energy, sizes)
-    s += &format!("# ghost traffic per hydro exchange: {} cells in all, {:.2} MiB (10 doubles per cell), largest rank {:.2} MiB\n", total, total as f64 * 80.0 / 1048576.0, max_ghost as f64 * 80.0 / 1048576.0);
-    s += "# (the 3D block split above is the design for large rank counts; `fpic run` uses the slabs below)\n";
-    s
 }
 
 #[cfg(test)]

@@ -181,7 +181,7 @@ pub(crate) fn local_cell_start(g: &Grid, cs: &[u32], axis: usize, c: Range<usize
 }
 
 /// Every f64 field of the store (the optional blocks when present).
-fn f64_fields(p: &Particles) -> Vec<&Vec<f64>> {
+pub(super) fn f64_fields(p: &Particles) -> Vec<&Vec<f64>> {
     let mut v: Vec<&Vec<f64>> = Vec::new();
     v.extend(p.x.iter());
     v.extend(p.h.iter());
@@ -199,7 +199,7 @@ fn f64_fields(p: &Particles) -> Vec<&Vec<f64>> {
 }
 
 /// `f64_fields`, mutable, same order.
-fn f64_fields_mut(p: &mut Particles) -> Vec<&mut Vec<f64>> {
+pub(super) fn f64_fields_mut(p: &mut Particles) -> Vec<&mut Vec<f64>> {
     let Particles { x, h, mass, rho, e, p: pr, c, u, temperature, strength, damage, .. } = p;
     let mut v: Vec<&mut Vec<f64>> = Vec::new();
     v.extend(x.iter_mut());
