@@ -175,9 +175,9 @@ pub fn share(n: usize, p: usize, r: usize) -> std::ops::Range<usize> {
 }
 
 /// Ranks along x, y, z for `ranks` processes: the valid factorisation with the fewest
-/// ghost cells (`block::auto_dims`), 1 × 1 × ranks when none is valid.
+/// ghost cells (`block::fewest_ghosts`), 1 × 1 × ranks when none is valid.
 pub fn factor(grid: &Grid, ranks: usize) -> [usize; 3] {
-    block::auto_dims(grid, ranks).unwrap_or([1, 1, ranks.max(1)])
+    block::fewest_ghosts(grid, ranks, false).unwrap_or([1, 1, ranks.max(1)])
 }
 
 /// Cell range [lo, hi) of block `b` of `p` along an axis of `n` cells.

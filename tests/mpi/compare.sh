@@ -4,10 +4,12 @@
 #   2. each scene below run on one rank and under `mpirun -n $RANKS`: every peak, criterion
 #      value, deposited energy, history.csv entry and results.h5 cell field must agree
 #      within 1e-10 relative, with the same verdict (compare.py). `fpic check --ranks`
-#      says which stages run decomposed: the hydro of `decay` (z slabs), `sod` (x slabs)
+#      says which stages run decomposed: the hydro of `decay` (z slabs), `sod` (x blocks)
 #      and `default` (with strength) does.
 # Usage: tests/mpi/compare.sh [RANKS [CASE...]]   (default 2 ranks, every case; more ranks
-# than cores run oversubscribed)
+# than cores run oversubscribed). FPIC_BLOCKS=PXxPYxPZ in the environment sets the block
+# decomposition of the mpirun runs (e.g. `FPIC_BLOCKS=2x2x1 tests/mpi/compare.sh 4 default
+# decay beam-thin-slab`; a case whose grid it does not fit fails).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RANKS="${1:-2}"
