@@ -509,7 +509,7 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
         );
     }
     s += &format!("#     ghost traffic per step: {:.3} MiB sent in all, {:.3} MiB by the busiest rank; {} ghost cells in all\n", mib(out_total), mib(out_max), block::total_ghost_cells(grid, dims));
-    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, box grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, and the pulse's rays stay whole on every rank)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
+    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, box grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, stay whole on every rank; each rank draws and holds 1/P of the pulse's rays)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
     // the other factorisations, for comparison
     let r = ranks.max(1);
     for pz in (1..=r).rev().filter(|p| r % p == 0) {
