@@ -19,7 +19,9 @@ fn blast(g: &Grid, st: &HydroStage) -> Particles {
     .unwrap()
 }
 
-fn run(threads: usize, steps: usize) -> (Particles, Particles, u64) {
+/// The initial and final particles, the energy floors counted, and what left through the
+/// free z face (mass, energy, y momentum).
+fn run(threads: usize, steps: usize) -> (Particles, Particles, u64, [f64; 3]) {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let n = 16;
@@ -32,22 +34,22 @@ fn run(threads: usize, steps: usize) -> (Particles, Particles, u64) {
             let (dt, _) = st.cfl_limit(&g, &p);
             st.step(&g, &mut p, dt).unwrap();
         }
-        (p0, p, st.floor_counts.energy)
+        (p0, p, st.floor_counts.energy, [st.lost.lost_mass, st.lost.lost_energy, st.lost.lost_momentum[1]])
     })
 }
 
 #[test]
 fn directional_q_conserves_and_is_thread_independent() {
-    let (p0, a, floors) = run(1, 40);
+    let (p0, a, floors, [lost_m, lost_e, lost_py]) = run(1, 40);
     let (t0, t1) = (totals(&p0), totals(&a));
     let scale: f64 = (0..p0.len()).map(|i| p0.mass[i] * (p0.u[0][i].powi(2) + p0.u[1][i].powi(2) + p0.u[2][i].powi(2)).sqrt()).sum();
     assert_eq!(floors, 0);
-    assert!(((t1.energy - t0.energy) / t0.energy).abs() < 1e-13, "energy {} → {}", t0.energy, t1.energy);
-    assert!(((t1.mass - t0.mass) / t0.mass).abs() < 1e-14);
-    // walls in x take momentum; y is periodic, z free (no gas leaves in 40 steps)
-    assert!((t1.momentum[1] - t0.momentum[1]).abs() < 1e-13 * scale, "y momentum {} → {}", t0.momentum[1], t1.momentum[1]);
+    assert!(((t1.energy + lost_e - t0.energy) / t0.energy).abs() < 1e-13, "energy {} → {} + {lost_e} lost", t0.energy, t1.energy);
+    assert!(((t1.mass + lost_m - t0.mass) / t0.mass).abs() < 1e-14);
+    // walls in x take momentum; y is periodic, z free (what leaves through it is counted)
+    assert!((t1.momentum[1] + lost_py - t0.momentum[1]).abs() < 1e-13 * scale, "y momentum {} → {}", t0.momentum[1], t1.momentum[1]);
     for t in [2, 3] {
-        let (_, b, _) = run(t, 40);
+        let (_, b, _, _) = run(t, 40);
         assert_eq!(a.len(), b.len());
         for (f, h) in [(&a.e, &b.e), (&a.x[2], &b.x[2]), (&a.u[0], &b.u[0])] {
             assert!(f.iter().zip(h).all(|(x, y)| x.to_bits() == y.to_bits()), "{t} threads differ from 1");
