@@ -32,3 +32,12 @@ fn noh_spherical_levels() {
         show(&noh_spherical(l).unwrap());
     }
 }
+
+/// The extremes at levels 0–2 (the vacuum expansion's front speed is reported there).
+#[test]
+#[ignore]
+fn extremes_levels() {
+    for l in 0..3 {
+        show(&extremes(l).unwrap());
+    }
+}

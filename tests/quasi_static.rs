@@ -215,10 +215,10 @@ fn uniformly_heated_free_body_relaxes_stress_free() {
 }
 
 /// The box with its faces 0.2–0.8 of a cell off the cell faces. FAILS (README, Known
-/// limitations): 8.6e-3 p0 von Mises and 2.0e-3 p0 mean stress in 2848 steps, largest at
-/// the edges of two partial-cell layers; what is left sits in hourglass modes of the node
-/// planes outside the misaligned faces (out-of-balance force 5e-7 of its peak), which
-/// only the edge particles resist; ignored until the relaxation resolves those modes.
+/// limitations): 1.14e-2 p0 von Mises and 1.64e-3 p0 mean stress in 874 steps (main at
+/// 0962d9e), largest at the edges of two partial-cell layers; what is left sits in
+/// near-null modes the damped relaxation does not resolve (the coarse-space correction
+/// tried on branch `relax` gave 1.98e-2 p0); ignored until the relaxation resolves them.
 #[test]
 #[ignore]
 fn misaligned_heated_free_body_relaxes_stress_free() {

@@ -126,6 +126,15 @@ pub fn rays_range(beam: &BeamSpec, n: usize, offset: [f64; 3], range: std::ops::
     Ok(range.map(|i| d.ray(i)).collect())
 }
 
+/// Rays `range` of the `n` that [`rays`] draws (the same bits as [`rays_range`]), each
+/// passed in index order with its index to `keep`, which returns the ray to hold or None:
+/// a rank of an MPI run holds only the rays it keeps, never the whole range.
+pub fn rays_range_kept(beam: &BeamSpec, n: usize, offset: [f64; 3], range: std::ops::Range<usize>, mut keep: impl FnMut(usize, Ray) -> Option<Ray>) -> Result<Vec<Ray>, String> {
+    let d = Draw::new(beam, n, offset)?;
+    let range = range.start.min(n)..range.end.min(n);
+    Ok(range.filter_map(|i| keep(i, d.ray(i))).collect())
+}
+
 /// The map from a ray's index to the ray, for one beam, ray count and offset.
 struct Draw {
     n: usize,

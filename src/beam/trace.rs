@@ -13,7 +13,9 @@
 //! exactly in quanta (the f64 sums then agree to ~1e-16). Under MPI the rays are split
 //! over the ranks and the quanta summed over them, with the same exactness; the quantum's
 //! N and maximum are reduced over the ranks, so a rank may hold only its share of the
-//! rays ([`Workspace::deposit_share_into`]).
+//! rays ([`Workspace::deposit_share_into`]). A rank of a distributed state traces through
+//! a box of the grid only, the cells its rays cross ([`Workspace::deposit_window`],
+//! `parallel::deposit`).
 
 use super::optics::Ray;
 use super::stopping::StoppingTable;
@@ -41,6 +43,46 @@ pub struct Matter<'a> {
     pub material: &'a [u16],
     /// One table per material index.
     pub tables: &'a [StoppingTable],
+}
+
+/// The matter of a box of the whole grid (a rank's tracing window): `window` in the whole
+/// grid's cell indices, density (kg/m³) and material of its cells in the box's cell order.
+/// The rays' geometry is the whole grid's (the same bits); only the cell index is the box's.
+pub struct WindowMatter<'a> {
+    pub grid: &'a Grid,
+    pub window: [std::ops::Range<usize>; 3],
+    pub density: &'a [f64],
+    pub material: &'a [u16],
+    pub tables: &'a [StoppingTable],
+}
+
+/// What the tracer reads: the whole grid's geometry and the matter of a box of it (the
+/// whole grid for [`Matter`]).
+struct View<'a> {
+    grid: &'a Grid,
+    /// The box: cells lo..hi of the whole grid along each axis, linear index strides.
+    lo: [i64; 3],
+    hi: [i64; 3],
+    stride: [i64; 3],
+    density: &'a [f64],
+    material: &'a [u16],
+    tables: &'a [StoppingTable],
+}
+
+impl<'a> View<'a> {
+    fn whole(m: &Matter<'a>) -> View<'a> {
+        let n = m.grid.n.map(|x| x as i64);
+        View { grid: m.grid, lo: [0; 3], hi: n, stride: [1, n[0], n[0] * n[1]], density: m.density, material: m.material, tables: m.tables }
+    }
+    fn window(m: &WindowMatter<'a>) -> View<'a> {
+        let lo = std::array::from_fn(|a| m.window[a].start.min(m.grid.n[a]) as i64);
+        let hi: [i64; 3] = std::array::from_fn(|a| m.window[a].end.min(m.grid.n[a]).max(m.window[a].start.min(m.grid.n[a])) as i64);
+        let w = [hi[0] - lo[0], hi[1] - lo[1]];
+        View { grid: m.grid, lo, hi, stride: [1, w[0], w[0] * w[1]], density: m.density, material: m.material, tables: m.tables }
+    }
+    fn cells(&self) -> usize {
+        (0..3).map(|a| (self.hi[a] - self.lo[a]) as usize).product()
+    }
 }
 
 const CHUNK: usize = 256;
@@ -131,8 +173,7 @@ impl Workspace {
     /// [`Workspace::deposit_field`]).
     #[allow(clippy::too_many_arguments)]
     fn trace_share(&mut self, matter: &Matter, rays: &[Ray], fraction: f64, lanes: usize, field: &mut [f64], clear: bool, comm: &dyn crate::parallel::Comm) -> Result<DepositSummary, String> {
-        let g = matter.grid;
-        let nc = g.cells();
+        let nc = matter.grid.cells();
         if matter.density.len() != nc || matter.material.len() != nc || field.len() != nc {
             return Err(format!(
                 "deposition: density ({}), material ({}) and field ({}) arrays must have one value per cell ({nc})",
@@ -141,11 +182,76 @@ impl Workspace {
                 field.len()
             ));
         }
-        let n_tab = matter.tables.len();
+        let Some((q, mut totals)) = self.trace_slots(&View::whole(matter), rays, fraction, lanes, comm)? else {
+            if clear {
+                field.par_iter_mut().for_each(|x| *x = 0.0);
+            }
+            return Ok(DepositSummary::default());
+        };
+        let slots = &mut self.slots[..];
+        let dep = if comm.size() > 1 {
+            // the threads' quanta into the first slot, summed over the ranks on the whole
+            // grid (any block may hold another rank's deposits), then converted
+            reduce_blocks(slots, None, q);
+            let first = &mut slots[0];
+            comm.sum_u64(&mut first.acc);
+            comm.sum_u64(&mut totals);
+            first.touched.iter_mut().for_each(|t| *t = true);
+            reduce_blocks(&mut slots[..1], Some((field, clear)), q)
+        } else {
+            reduce_blocks(slots, Some((field, clear)), q)
+        };
+        let [inc, esc, steps, _] = totals;
+        debug_assert_eq!(dep + esc, inc);
+        Ok(DepositSummary { deposited_j: dep as f64 * q, escaped_j: esc as f64 * q, incident_j: inc as f64 * q, steps })
+    }
+
+    /// Trace `rays`, this rank's share of a set split over `comm`, through the box of
+    /// `matter` (a rank's window: every cell its rays cross inside the domain; a ray that
+    /// leaves the box inside the domain is an error). The quanta per box cell are summed
+    /// over the threads and kept for [`Workspace::take_window_quanta`]; returns the quantum
+    /// q (J, the one-rank quantum of the whole set, as `deposit_share_into`) and the
+    /// incident and escaped quanta and steps summed over the ranks, None when the rays
+    /// carry no energy (on every rank). Collective.
+    pub fn deposit_window(&mut self, matter: &WindowMatter, rays: &[Ray], fraction: f64, lanes: usize, comm: &dyn crate::parallel::Comm) -> Result<Option<(f64, [u64; 3])>, String> {
+        let v = View::window(matter);
+        let nc = v.cells();
+        if matter.density.len() != nc || matter.material.len() != nc {
+            return Err(format!("deposition: density ({}) and material ({}) arrays must have one value per cell of the window ({nc})", matter.density.len(), matter.material.len()));
+        }
+        let Some((q, mut totals)) = self.trace_slots(&v, rays, fraction, lanes, comm)? else {
+            return Ok(None);
+        };
+        reduce_blocks(&mut self.slots[..], None, q);
+        comm.sum_u64(&mut totals);
+        if totals[3] > 0 {
+            self.take_window_quanta(|_| ());
+            return Err(format!("deposition: {} rays left their rank's window inside the domain", totals[3]));
+        }
+        Ok(Some((q, [totals[0], totals[1], totals[2]])))
+    }
+
+    /// Hand the quanta per window cell of the last [`Workspace::deposit_window`] to `f`,
+    /// then clear them (the accumulators are zero between calls).
+    pub fn take_window_quanta<R>(&mut self, f: impl FnOnce(&[u64]) -> R) -> R {
+        let Some(first) = self.slots.first_mut() else { return f(&[]) };
+        let r = f(&first.acc);
+        first.acc.par_iter_mut().for_each(|x| *x = 0);
+        first.touched.iter_mut().for_each(|t| *t = false);
+        r
+    }
+
+    /// Check the matter and `fraction`, reduce the quantum over the ranks and trace `rays`
+    /// into the per-thread accumulators of `v`'s cells: the quantum and this rank's
+    /// incident, escaped quanta, steps and rays lost from the box; None when no ray carries
+    /// energy on any rank.
+    fn trace_slots(&mut self, v: &View, rays: &[Ray], fraction: f64, lanes: usize, comm: &dyn crate::parallel::Comm) -> Result<Option<(f64, [u64; 4])>, String> {
+        let nc = v.cells();
+        let n_tab = v.tables.len();
         // a branch-free scan per chunk (it vectorises), the offender looked up only if any
         let bad = |m: u16| m != VACUUM && m as usize >= n_tab;
-        if matter.material.par_chunks(1 << 16).any(|c| c.iter().fold(false, |b, &m| b | bad(m))) {
-            if let Some(&m) = matter.material.iter().find(|&&m| bad(m)) {
+        if v.material.par_chunks(1 << 16).any(|c| c.iter().fold(false, |b, &m| b | bad(m))) {
+            if let Some(&m) = v.material.iter().find(|&&m| bad(m)) {
                 return Err(format!("deposition: material index {m} has no stopping table ({n_tab} given)"));
             }
         }
@@ -170,28 +276,25 @@ impl Workspace {
             return Err(format!("deposition: the rays' weight × energy must be finite (largest {e_max:e} J over {n_rays} rays)"));
         }
         if e_max <= 0.0 {
-            if clear {
-                field.par_iter_mut().for_each(|x| *x = 0.0);
-            }
-            return Ok(DepositSummary::default());
+            return Ok(None);
         }
         let q = quantum(e_max * n_rays as f64);
         let inv_q = 1.0 / q;
         let nthreads = rayon::current_num_threads().max(1);
         let nb = nc.div_ceil(BLOCK);
-        if self.slots.len() < nthreads {
-            self.slots.resize_with(nthreads, Slot::default);
-        }
+        // one slot per thread of this call: the reductions read every slot, which must have
+        // this call's size
+        self.slots.resize_with(nthreads, Slot::default);
         let next = AtomicUsize::new(0);
         let nchunks = rays.len().div_ceil(CHUNK);
-        let totals: Vec<[u64; 3]> = self.slots[..nthreads]
+        let totals: Vec<[u64; 4]> = self.slots
             .par_iter_mut()
             .map(|slot| {
                 if slot.acc.len() != nc {
                     // zeroed by the allocator; pages are mapped only where rays deposit
                     *slot = Slot { acc: vec![0; nc], touched: vec![false; nb] };
                 }
-                let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
+                let mut t = [0u64; 4];
                 loop {
                     let c = next.fetch_add(1, Ordering::Relaxed);
                     if c >= nchunks {
@@ -199,36 +302,21 @@ impl Workspace {
                     }
                     let sl = &rays[c * CHUNK..((c + 1) * CHUNK).min(rays.len())];
                     let mut out = Deposits { acc: &mut slot.acc, touched: &mut slot.touched };
-                    let (i0, e0, s) = match lanes {
-                        2 => trace_rays::<2>(matter, sl, fraction, inv_q, &mut out),
-                        4 => trace_rays::<4>(matter, sl, fraction, inv_q, &mut out),
-                        8 => trace_rays::<8>(matter, sl, fraction, inv_q, &mut out),
-                        _ => trace_rays::<1>(matter, sl, fraction, inv_q, &mut out),
+                    let r = match lanes {
+                        2 => trace_rays::<2>(v, sl, fraction, inv_q, &mut out),
+                        4 => trace_rays::<4>(v, sl, fraction, inv_q, &mut out),
+                        8 => trace_rays::<8>(v, sl, fraction, inv_q, &mut out),
+                        _ => trace_rays::<1>(v, sl, fraction, inv_q, &mut out),
                     };
-                    inc += i0;
-                    esc += e0;
-                    steps += s;
+                    for k in 0..4 {
+                        t[k] += r[k];
+                    }
                 }
-                [inc, esc, steps]
+                t
             })
             .collect();
-        let mut totals = totals.iter().fold([0u64; 3], |a, t| [a[0] + t[0], a[1] + t[1], a[2] + t[2]]);
-        let slots = &mut self.slots[..];
-        let dep = if comm.size() > 1 {
-            // the threads' quanta into the first slot, summed over the ranks on the whole
-            // grid (any block may hold another rank's deposits), then converted
-            reduce_blocks(slots, None, q);
-            let first = &mut slots[0];
-            comm.sum_u64(&mut first.acc);
-            comm.sum_u64(&mut totals);
-            first.touched.iter_mut().for_each(|t| *t = true);
-            reduce_blocks(&mut slots[..1], Some((field, clear)), q)
-        } else {
-            reduce_blocks(slots, Some((field, clear)), q)
-        };
-        let [inc, esc, steps] = totals;
-        debug_assert_eq!(dep + esc, inc);
-        Ok(DepositSummary { deposited_j: dep as f64 * q, escaped_j: esc as f64 * q, incident_j: inc as f64 * q, steps })
+        let totals = totals.iter().fold([0u64; 4], |a, t| [a[0] + t[0], a[1] + t[1], a[2] + t[2], a[3] + t[3]]);
+        Ok(Some((q, totals)))
     }
 }
 
@@ -371,13 +459,48 @@ fn grid_span(g: &Grid, r: &Ray) -> (f64, f64) {
 
 /// Linear index of the cell where `r` enters the grid; None if it misses.
 fn entry_cell(g: &Grid, r: &Ray) -> Option<usize> {
+    entry_ijk(g, r).map(|c| c[0] + g.n[0] * (c[1] + g.n[1] * c[2]))
+}
+
+/// The cell (i, j, k) where `r` enters the grid (as the tracer finds it); None if it
+/// misses.
+pub fn entry_ijk(g: &Grid, r: &Ray) -> Option<[usize; 3]> {
     let (t0, t1) = grid_span(g, r);
     if !(t1 > t0) {
         return None;
     }
     let lo = g.origin;
-    let c = [0, 1, 2].map(|a| (((r.start[a] + t0 * r.dir[a] - lo[a]) / g.dx[a]).floor() as i64).clamp(0, g.n[a] as i64 - 1) as usize);
-    Some(c[0] + g.n[0] * (c[1] + g.n[1] * c[2]))
+    Some([0, 1, 2].map(|a| (((r.start[a] + t0 * r.dir[a] - lo[a]) / g.dx[a]).floor() as i64).clamp(0, g.n[a] as i64 - 1) as usize))
+}
+
+/// The box of cells (whole-grid indices, per axis) that holds every cell `rays` cross in
+/// the grid `g`: per ray the cells of its entry and exit points, one more cell on each
+/// side along every axis the ray moves on (the tracer's running crossing times may round
+/// past the exit cell's face), clipped to the grid. Empty (0..0) without rays in the grid.
+pub fn window_of(g: &Grid, rays: &[Ray]) -> [std::ops::Range<usize>; 3] {
+    let none = ([i64::MAX; 3], [i64::MIN; 3]);
+    let (lo, hi) = rays
+        .par_iter()
+        .filter_map(|r| {
+            let (t0, t1) = grid_span(g, r);
+            if !(t1 > t0) {
+                return None;
+            }
+            let cell = |t: f64, a: usize| (((r.start[a] + t * r.dir[a] - g.origin[a]) / g.dx[a]).floor() as i64).clamp(0, g.n[a] as i64 - 1);
+            let mut b = none;
+            for a in 0..3 {
+                let (c0, c1) = (cell(t0, a), cell(t1, a));
+                let pad = i64::from(r.dir[a] != 0.0);
+                b.0[a] = (c0.min(c1) - pad).max(0);
+                b.1[a] = (c0.max(c1) + pad).min(g.n[a] as i64 - 1);
+            }
+            Some(b)
+        })
+        .reduce(|| none, |x, y| (std::array::from_fn(|a| x.0[a].min(y.0[a])), std::array::from_fn(|a| x.1[a].max(y.1[a]))));
+    if lo[0] > hi[0] {
+        return [0..0, 0..0, 0..0];
+    }
+    std::array::from_fn(|a| lo[a] as usize..hi[a] as usize + 1)
 }
 
 /// Trace the whole bunch (fraction 1).
@@ -402,12 +525,14 @@ struct Lane {
     dep_cum: u64,
     q0: u64,
     wq: f64,
+    /// Left the view's box inside the domain (a window too small: an error).
+    lost: bool,
 }
 
 /// Set up a ray; None if it carries no quanta. Rays that miss the domain come back with
 /// t1 ≤ t (they escape at once).
 #[inline]
-fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
+fn start_lane(m: &View, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
     let g = m.grid;
     let w = r.weight * fraction;
     let q0 = (w * r.energy_j * inv_q + 0.5) as u64;
@@ -432,6 +557,7 @@ fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
         dep_cum: 0,
         q0,
         wq: w * inv_q,
+        lost: false,
     };
     if !(t1 > t0) {
         l.t1 = l.t; // misses
@@ -452,13 +578,19 @@ fn start_lane(m: &Matter, r: &Ray, fraction: f64, inv_q: f64) -> Option<Lane> {
             l.tdel[a] = -g.dx[a] / d;
         }
     }
-    l.idx = l.cell[0] + n[0] as i64 * (l.cell[1] + n[1] as i64 * l.cell[2]);
+    if (0..3).any(|a| l.cell[a] < m.lo[a] || l.cell[a] >= m.hi[a]) {
+        l.lost = true;
+        l.t1 = l.t;
+        return Some(l);
+    }
+    l.idx = (l.cell[0] - m.lo[0]) + m.stride[1] * (l.cell[1] - m.lo[1]) + m.stride[2] * (l.cell[2] - m.lo[2]);
     Some(l)
 }
 
-/// Advance a lane by one cell; false when the ray is done (stopped or left).
+/// Advance a lane by one cell; false when the ray is done (stopped or left the view's box;
+/// `n`: the whole grid's cells per axis, to tell leaving the domain from leaving the box).
 #[inline(always)]
-fn step_lane(m: &Matter, l: &mut Lane, stride: &[i64; 3], n: &[i64; 3], acc: &mut Deposits) -> bool {
+fn step_lane(m: &View, l: &mut Lane, n: &[i64; 3], acc: &mut Deposits) -> bool {
     if !(l.t1 > l.t) {
         return false;
     }
@@ -500,10 +632,11 @@ fn step_lane(m: &Matter, l: &mut Lane, stride: &[i64; 3], n: &[i64; 3], acc: &mu
     }
     l.t = tn;
     l.cell[a] += l.step[a];
-    if l.cell[a] < 0 || l.cell[a] >= n[a] {
+    if l.cell[a] < m.lo[a] || l.cell[a] >= m.hi[a] {
+        l.lost = l.cell[a] >= 0 && l.cell[a] < n[a];
         return false;
     }
-    l.idx += l.step[a] * stride[a];
+    l.idx += l.step[a] * m.stride[a];
     l.tmax[a] += l.tdel[a];
     true
 }
@@ -515,12 +648,12 @@ const LANES: usize = 1;
 /// The default number of rays in flight per thread.
 pub const LANES_DEFAULT: usize = LANES;
 
-/// Trace a slice of rays with `LANES` in flight: returns (incident, escaped quanta, steps).
-fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f64, acc: &mut Deposits) -> (u64, u64, u64) {
+/// Trace a slice of rays with `LANES` in flight: returns (incident, escaped quanta, steps,
+/// rays that left the view's box inside the domain).
+fn trace_rays<const L: usize>(m: &View, rays: &[Ray], fraction: f64, inv_q: f64, acc: &mut Deposits) -> [u64; 4] {
     let g = m.grid;
     let n = [g.n[0] as i64, g.n[1] as i64, g.n[2] as i64];
-    let stride = [1, n[0], n[0] * n[1]];
-    let (mut inc, mut esc, mut steps) = (0u64, 0u64, 0u64);
+    let (mut inc, mut esc, mut steps, mut lost) = (0u64, 0u64, 0u64, 0u64);
     let mut next = 0usize;
     let mut lanes: [Option<Lane>; L] = [None; L];
     let fill = |next: &mut usize| -> Option<Lane> {
@@ -542,9 +675,10 @@ fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f6
             if let Some(l) = lane {
                 any = true;
                 steps += 1;
-                if !step_lane(m, l, &stride, &n, acc) {
+                if !step_lane(m, l, &n, acc) {
                     inc += l.q0;
                     esc += l.q0 - l.dep_cum;
+                    lost += u64::from(l.lost);
                     *lane = fill(&mut next);
                 }
             }
@@ -553,7 +687,7 @@ fn trace_rays<const L: usize>(m: &Matter, rays: &[Ray], fraction: f64, inv_q: f6
             break;
         }
     }
-    (inc, esc, steps)
+    [inc, esc, steps, lost]
 }
 
 #[cfg(test)]

@@ -1,6 +1,8 @@
 //! `fpic bench thermal`: implicit ADI conduction on 128³ graphite with k(T), Cp(T)
-//! (issue 7). Anchor on this machine: a plain C Thomas ADI (three sweeps, harmonic k,
-//! lines interleaved) runs 250 M cell-sweeps/s per core (0.025 s per step).
+//! (issue 7). Anchor: a plain C Thomas ADI (three sweeps, harmonic k, lines interleaved)
+//! ran 250 M cell-sweeps/s per core (0.025 s per step) when the issue was filed; the row
+//! carries that figure, but the VM's speed changes from day to day, so the goal is the
+//! ratio to `docs/anchors/adi_anchor.c` run on the same host (docs/anchors/README.md).
 //!
 //! Two measurements per thread count: `thermal-adi-128` — one linearised pass per step
 //! (coefficients from the extrapolated state; what the anchor does, plus the k(T), Cp(T)

@@ -5,9 +5,13 @@
 //! the one-rank `fpic bench thermal --threads N` (N the threads per rank here).
 //! Rank 0 prints one JSON line per case: the wall time per step (the slowest rank,
 //! between barriers), the CPU seconds per step of each rank, and the bytes each rank sent.
+//! On more than one rank also the block conduction (`parallel::block_conduction`) on
+//! P × 1 × 1 and 1 × P × 1 blocks (or `FPIC_BLOCKS`), 3 steps each: the x or y sweep cut
+//! across the ranks, with the interface bytes and the memory of each rank's solver.
 
 use crate::grid::Grid;
 use crate::material::library;
+use crate::parallel::block_conduction::BlockConduction;
 use crate::parallel::conduction::SlabConduction;
 use crate::parallel::{world, Comm};
 use crate::thermal::adi::{BoundaryCondition, ThermalParams};
@@ -74,7 +78,60 @@ fn body(comm: &dyn Comm) -> Result<Vec<serde_json::Value>, String> {
             "cpu_seconds_per_step_per_rank": cpus.iter().map(|v| v[0]).collect::<Vec<_>>(),
             "halo_bytes_sent_per_step_per_rank": cpus.iter().map(|v| v[1]).collect::<Vec<_>>(),
             "gather_bytes_sent_per_step_per_rank": cpus.iter().map(|v| v[2]).collect::<Vec<_>>(),
+            "cell_sweeps_per_cpu_s": g.cells() as f64 * 3.0 * passes as f64 / (steps as f64 * cpus.iter().map(|v| v[0]).sum::<f64>()),
         }));
+    }
+    if comm.size() == 1 {
+        return Ok(out);
+    }
+    let p = comm.size();
+    let dims_list = match std::env::var("FPIC_BLOCKS") {
+        Ok(v) if !v.trim().is_empty() => vec![crate::parallel::block::parse_dims(&v)?],
+        _ => vec![[p, 1, 1], [1, p, 1]],
+    };
+    for dims in dims_list {
+        for (name, maxit) in [("thermal-adi-128-blocks", 1usize), ("thermal-adi-128-picard-blocks", 20)] {
+            let mut par = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+            par.max_iterations = maxit;
+            let mut s = BlockConduction::new(comm, &g, dims, par)?;
+            let mut t = t0.clone();
+            let dt = 0.01;
+            s.step_replicated(comm, &mut t, &rho, &mat, &mats, dt)?;
+            let steps = 3;
+            let (mut passes, mut halo, mut line, mut gather) = (0, 0usize, 0usize, 0usize);
+            comm.barrier();
+            let cpu0 = crate::bench::thermal::process_cpu_seconds();
+            let start = Instant::now();
+            for _ in 0..steps {
+                passes += s.step_replicated(comm, &mut t, &rho, &mat, &mats, dt)?.iterations;
+                halo += s.traffic.halo_bytes;
+                line += s.traffic.line_bytes;
+                gather += s.traffic.gather_bytes;
+            }
+            comm.barrier();
+            let wall = comm.max(start.elapsed().as_secs_f64());
+            let cpu = match (cpu0, crate::bench::thermal::process_cpu_seconds()) {
+                (Some(a), Some(b)) => (b - a) / steps as f64,
+                _ => f64::NAN,
+            };
+            let st = steps as f64;
+            let v = comm.all_gather_f64(&[cpu, halo as f64 / st, line as f64 / st, gather as f64 / st, s.memory_bytes() as f64]);
+            out.push(json!({
+                "benchmark": format!("{name}-{}x{}x{}", dims[0], dims[1], dims[2]),
+                "ranks": p,
+                "threads_per_rank": 1,
+                "cells": g.cells(),
+                "seconds_per_step": wall / st,
+                "cell_sweeps_per_s": g.cells() as f64 * 3.0 * passes as f64 / wall,
+                "cell_sweeps_per_cpu_s": g.cells() as f64 * 3.0 * passes as f64 / (st * v.iter().map(|x| x[0]).sum::<f64>()),
+                "picard_passes_per_step": passes as f64 / st,
+                "cpu_seconds_per_step_per_rank": v.iter().map(|x| x[0]).collect::<Vec<_>>(),
+                "halo_bytes_sent_per_step_per_rank": v.iter().map(|x| x[1]).collect::<Vec<_>>(),
+                "interface_bytes_sent_per_step_per_rank": v.iter().map(|x| x[2]).collect::<Vec<_>>(),
+                "gather_bytes_sent_per_step_per_rank": v.iter().map(|x| x[3]).collect::<Vec<_>>(),
+                "solver_bytes_per_rank": v.iter().map(|x| x[4]).collect::<Vec<_>>(),
+            }));
+        }
     }
     Ok(out)
 }

@@ -11,6 +11,8 @@
 //!   (Thomas) and against the serial partitioned sweep on the same blocks (bit for bit),
 //!   for a random diagonally dominant line and an implicit conduction line.
 //! - the conduction distributed over z slabs against the serial solver.
+//! - the conduction on x / y / z blocks (`block_conduction`: 2 × 2 × 1, 2 × 1 × 2,
+//!   1 × 2 × 2 on 4 ranks, P × 1 × 1 and 1 × P × 1, or `FPIC_BLOCKS`) against it.
 
 use fpic::parallel::{self, share, Comm};
 use fpic::thermal::tridiag;
@@ -132,6 +134,38 @@ fn sweeps(comm: &dyn Comm) -> bool {
     all_ok
 }
 
+/// Three conduction steps (0.02, 0.05, 0.05 s) of `step` (a distributed solver on the
+/// replicated field) against the serial solver from `t0`: the largest difference relative
+/// to the serial peak temperature, whether every rank holds the same field, the passes of
+/// each step, and whether both succeeded with the same pass counts.
+#[allow(clippy::too_many_arguments)]
+fn against_serial(
+    comm: &dyn Comm,
+    serial: &mut fpic::thermal::adi::Conduction,
+    t0: &[f64],
+    mut step: impl FnMut(&mut [f64], f64) -> Result<fpic::thermal::adi::StepInfo, String>,
+    rho: &[f64],
+    mat: &[u16],
+    mats: &[fpic::material::Material],
+) -> (f64, bool, Vec<usize>, bool) {
+    let (mut one, mut ts) = (t0.to_vec(), t0.to_vec());
+    let (mut err, mut same, mut passes, mut ok) = (0.0f64, true, vec![], true);
+    for dt in [0.02, 0.05, 0.05] {
+        match (serial.step(&mut one, rho, mat, mats, dt), step(&mut ts, dt)) {
+            (Ok(a), Ok(b)) => {
+                ok &= a.iterations == b.iterations;
+                passes.push(b.iterations);
+            }
+            _ => ok = false,
+        }
+        let tmax = one.iter().cloned().fold(0.0, f64::max);
+        err = err.max(one.iter().zip(&ts).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / tmax);
+        let bytes: Vec<u8> = ts.iter().flat_map(|v| v.to_le_bytes()).collect();
+        same &= comm.all_gather_bytes(&bytes).iter().all(|b| *b == bytes);
+    }
+    (err, same, passes, ok)
+}
+
 /// The slab-distributed conduction (`parallel::conduction`) against the serial solver run
 /// on each rank: a graphite plate with a hot spot in vacuum (body surfaces along z cross
 /// the slab faces), radiating, 3 Picard steps: every rank's field equal to rank 0's and
@@ -153,31 +187,57 @@ fn slab_conduction(comm: &dyn Comm) -> bool {
         }
     }
     let p = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
-    let (mut one, mut ts) = (t.clone(), t);
-    let (mut serial, mut slabs) = (Conduction::new(&g, p.clone()), SlabConduction::new(comm, &g, p));
-    let (mut err, mut same, mut passes, mut ok) = (0.0f64, true, vec![], true);
-    let mut traffic = None;
-    for dt in [0.02, 0.05, 0.05] {
-        let (Ok(c), Ok(s)) = (serial.as_mut(), slabs.as_mut()) else {
-            ok = false;
-            break;
-        };
-        match (c.step(&mut one, &rho, &mat, &mats, dt), s.step_replicated(comm, &mut ts, &rho, &mat, &mats, dt)) {
-            (Ok(a), Ok(b)) => {
-                ok &= a.iterations == b.iterations;
-                passes.push(b.iterations);
-            }
-            _ => ok = false,
-        }
-        let tmax = one.iter().cloned().fold(0.0, f64::max);
-        err = err.max(one.iter().zip(&ts).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / tmax);
-        let bytes: Vec<u8> = ts.iter().flat_map(|v| v.to_le_bytes()).collect();
-        same &= comm.all_gather_bytes(&bytes).iter().all(|b| *b == bytes);
-        traffic = slabs.as_ref().ok().map(|s| s.traffic);
-    }
-    let t = traffic.unwrap_or_default();
+    let mut slabs = SlabConduction::new(comm, &g, p.clone());
+    let (err, same, passes, ok) = match (Conduction::new(&g, p), slabs.as_mut()) {
+        (Ok(mut serial), Ok(s)) => against_serial(comm, &mut serial, &t, |ts, dt| s.step_replicated(comm, ts, &rho, &mat, &mats, dt), &rho, &mat, &mats),
+        _ => (0.0, true, vec![], false),
+    };
+    let t = slabs.as_ref().map(|s| s.traffic).unwrap_or_default();
     let ok = ok && same && err <= 1e-12;
     report(comm, "slab_conduction", ok, serde_json::json!({ "cells": g.n, "max_error_vs_serial_relative": err, "ranks_identical": same, "passes": passes, "last_step_halo_bytes": t.halo_bytes, "last_step_gather_bytes": t.gather_bytes, "last_step_collectives": t.collectives }))
+}
+
+/// The block conduction (`parallel::block_conduction`) against the serial solver on the
+/// scene of [`slab_conduction`]: every rank's field equal to rank 0's and within 1e-12 of
+/// the peak temperature of the serial one after each of 3 Picard steps, the same passes.
+fn block_conduction(comm: &dyn Comm) -> bool {
+    use fpic::parallel::block_conduction::BlockConduction;
+    use fpic::thermal::adi::{BoundaryCondition, Conduction, ThermalParams};
+    use fpic::thermal::VACUUM;
+    let p = comm.size();
+    let mut list: Vec<[usize; 3]> = match std::env::var("FPIC_BLOCKS") {
+        Ok(v) if !v.trim().is_empty() => fpic::parallel::block::parse_dims(&v).into_iter().collect(),
+        _ => vec![[2, 2, 1], [2, 1, 2], [1, 2, 2], [p, 1, 1], [1, p, 1]],
+    };
+    list.retain(|d| d.iter().product::<usize>() == p);
+    list.dedup();
+    let g = fpic::grid::Grid::new([0.0; 3], [0.5e-3; 3], [16.max(p), 12.max(p), 13]);
+    let mats = vec![fpic::material::library::graphite()];
+    let (mut t0, mut rho, mut mat) = (vec![300.0; g.cells()], vec![1.0; g.cells()], vec![VACUUM; g.cells()]);
+    for c in 0..g.cells() {
+        let [i, j, k] = g.ijk(c);
+        if i >= 2 && i < 14 && j >= 1 && j < 11 && k >= 1 && (k < 11 || i < 8) {
+            mat[c] = 0;
+            rho[c] = 1830.0;
+            let r2 = (i as f64 - 7.0).powi(2) + (j as f64 - 6.0).powi(2) + (k as f64 - 5.0).powi(2);
+            t0[c] = 300.0 + 1500.0 * (-r2 / 6.0).exp();
+        }
+    }
+    let prm = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+    let mut all_ok = true;
+    for dims in list {
+        let mut blocks = BlockConduction::new(comm, &g, dims, prm.clone());
+        let (err, same, passes, ok) = match (Conduction::new(&g, prm.clone()), blocks.as_mut()) {
+            (Ok(mut serial), Ok(s)) => against_serial(comm, &mut serial, &t0, |ts, dt| s.step_replicated(comm, ts, &rho, &mat, &mats, dt), &rho, &mat, &mats),
+            _ => (0.0, true, vec![], false),
+        };
+        let t = blocks.as_ref().map(|s| s.traffic).unwrap_or_default();
+        let ok = ok && same && err <= 1e-12;
+        let d = serde_json::json!({ "blocks": dims, "cells": g.n, "max_error_vs_serial_relative": err, "ranks_identical": same, "passes": passes,
+            "last_step_halo_bytes": t.halo_bytes, "last_step_interface_bytes": t.line_bytes, "last_step_gather_bytes": t.gather_bytes, "last_step_collectives": t.collectives });
+        all_ok &= report(comm, "block_conduction", ok, d);
+    }
+    all_ok
 }
 
 fn main() {
@@ -186,7 +246,7 @@ fn main() {
     if guard.is_none() && comm.is_root() {
         eprintln!("fpic-mpi-check: not started by mpirun; checking one rank");
     }
-    let ok = reductions(&*comm) & halo_primitives(&*comm) & sweeps(&*comm) & slab_conduction(&*comm);
+    let ok = reductions(&*comm) & halo_primitives(&*comm) & sweeps(&*comm) & slab_conduction(&*comm) & block_conduction(&*comm);
     parallel::set_world(std::rc::Rc::new(parallel::Serial));
     drop(guard);
     std::process::exit(if ok { 0 } else { 1 });

@@ -9,7 +9,7 @@ pub struct ValidateArgs {
     /// Only the fast subset (CI).
     #[arg(long)]
     pub fast: bool,
-    /// Only cases whose name contains this.
+    /// Only the case of this name, or else the cases whose name contains it.
     #[arg(long)]
     pub case: Option<String>,
     /// Resolution levels (0 = coarsest).
@@ -30,7 +30,12 @@ pub fn main(a: ValidateArgs) -> i32 {
     use crate::validate::harness;
     let mut cases = crate::validate::cases();
     if let Some(c) = &a.case {
-        cases.retain(|k| k.name.contains(c.as_str()));
+        // an exact name selects that case alone ("hydro-noh" is also a prefix of others)
+        if cases.iter().any(|k| k.name == c.as_str()) {
+            cases.retain(|k| k.name == c.as_str());
+        } else {
+            cases.retain(|k| k.name.contains(c.as_str()));
+        }
     }
     if a.list {
         for c in &cases {

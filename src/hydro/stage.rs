@@ -20,11 +20,14 @@ pub struct HydroParams {
     /// q acts at velocity jumps (shocks), not in smooth compression such as spherical
     /// convergence. Default false here (the validation cases' established figures; with it
     /// Sod's L1 falls from 1.94/1.09% to 1.60/0.93% at 100/200 cells, but the observed order
-    /// between them is 0.795 < 0.8); scenes default to true (`[numerics] q_limiter`).
+    /// between them is 0.795 < 0.8, validation/hydro-sod/README.md); scenes default to false
+    /// too (`[numerics] q_limiter`).
     pub q_limiter: bool,
     /// Directional compression viscosity (`hydro::DirectionalQ`): q acts as a uniaxial
     /// stress along the density gradient, on the normal strain rate n·∇u·n, not on ∇·u.
-    /// Default false (`[numerics] q_directional`).
+    /// Default false (`[numerics] q_directional`): with `q_limiter` and
+    /// `floored_particle_power` every hydro case passes except Sod's minimum order, the
+    /// limiter's (validation/hydro-noh/README.md).
     pub q_directional: bool,
     /// Kinetic power at floored nodes from the particle's own mid-step velocity
     /// (`hydro::main_step_with`): same total energy, a per-particle split that follows each
@@ -163,6 +166,11 @@ impl HydroStage {
             lost: RemapStats::default(),
             carried: None,
         })
+    }
+    /// Rows (along y) of the whole grid when this stage's grid is a box of it (a rank of
+    /// `parallel::block`): the remap then orders its sums as on the whole grid.
+    pub fn set_whole_rows(&mut self, rows: usize) {
+        self.window.whole_rows = rows;
     }
     /// Plug in a deviator update (strength); used when `particles.strength` is Some.
     pub fn with_deviator(mut self, hook: Box<dyn DeviatorUpdate>) -> Self {

@@ -13,12 +13,17 @@
 //! subsequence of it, in the same order), so each node gets the contributions of the same
 //! particles in the same order as on one rank wherever x or y the box lies.
 //!
-//! What is not the one-rank order on an x or y cut (measured, see docs/mpi.md): the
-//! windowed scatter remap runs the rows of a source layer in bands that depend on the
-//! rank's row count ny (a cell near a band edge sums its pieces in another order), and it
-//! keeps a deferred particle bit for bit only when its store index is unchanged, an index
-//! that counts the particles of the rank's earlier cells (ghost cells included). Both are
-//! round-off; z cuts share the second with the slabs.
+//! The fast remap orders its sums as on the whole grid (`HydroStage::set_whole_rows`: its
+//! bands of rows are the whole grid's) and keeps a deferred particle bit for bit whatever
+//! its store index, so it gives the one-rank bits on any cut.
+//!
+//! Ghost depth: one step spoils the ghosts up to 4 layers in from a cut face without the
+//! q limiter and 5 with it (measured layer by layer on the block test's scene at
+//! 1 × 2 × 2): the remap 1 layer where apply_walls clips a box at the cut face of a wall
+//! axis, then the node velocities, q (whose limiter reads the neighbour cells' strain: one
+//! cell more), the node forces, the velocity update and, at floored nodes, the MUSL
+//! re-scatter. With `HALO_GHOST` = 5 the limiter reaches the own layer next to a z cut
+//! (the ignored test below).
 //!
 //! Halo exchange after every accepted step, in three phases: along x the own layers
 //! nearest each x neighbour (y, z over the own cells), then along y including the
@@ -192,15 +197,11 @@ pub fn dims(grid: &Grid, ranks: usize) -> Result<[usize; 3], String> {
     auto_dims(grid, ranks)
 }
 
-/// `dims` without the override: `fewest_ghosts` among the factorisations that cut z, when
-/// z is the longest non-periodic axis (where the distributed state ran before the blocks;
-/// an x cut alone moves `sod` by 7.7e-10, see docs/mpi.md).
+/// `dims` without the override: the valid factorisation with the fewest ghost cells, along
+/// any axis (x and y cuts give the one-rank results since the remap is index-free and the
+/// halo 6 layers deep, docs/mpi.md).
 pub fn auto_dims(grid: &Grid, ranks: usize) -> Result<[usize; 3], String> {
-    let longest = (0..3).filter(|&a| grid.boundary[a] != Boundary::Periodic).all(|a| grid.n[a] <= grid.n[2]);
-    if grid.boundary[2] == Boundary::Periodic || !longest {
-        return Err("z is periodic or not the longest non-periodic axis (set FPIC_BLOCKS to cut another)".into());
-    }
-    fewest_ghosts(grid, ranks, true)
+    fewest_ghosts(grid, ranks, false)
 }
 
 /// The valid factorisation (`check_dims`; with `cut_z` only those with pz > 1) with the
@@ -602,7 +603,7 @@ mod tests {
         let mut g = Grid::new([0.0; 3], [1.0; 3], [200, 2, 2]);
         g.boundary[1] = Boundary::Periodic;
         assert_eq!(fewest_ghosts(&g, 4, false).unwrap(), [4, 1, 1]);
-        assert!(auto_dims(&g, 4).is_err(), "z is not the longest axis: sod stays replicated");
+        assert_eq!(auto_dims(&g, 4).unwrap(), [4, 1, 1], "sod is cut along its tube");
         assert!(check_dims(&g, 4, [2, 2, 1]).is_err());
         assert!(auto_dims(&Grid::new([0.0; 3], [1.0; 3], [5, 5, 5]), 2).is_err());
         assert_eq!(parse_dims("2x1x2").unwrap(), [2, 1, 2]);
@@ -645,13 +646,11 @@ mod tests {
         blocks_against_one_rank(&[([2, 2, 1], false), ([2, 1, 2], false), ([1, 2, 2], false), ([1, 1, 2], false), ([2, 2, 1], true)], true);
     }
 
-    /// Known failure (measured): with the q limiter, 1 × 2 × 2 boxes differ from one rank
-    /// at step 1 by 7.4e-12 of the largest size along x (above the 1e-12 target), and
-    /// 2 × 1 × 2 boxes are not bit-identical (x of the same particle 1065 by 2.5e-13 at
-    /// step 1; whether it stays within 1e-12 over the 12 steps was not measured): a z cut
-    /// with an x or y cut and the limiter; not yet explained (docs/mpi.md).
+    /// With the q limiter, a z cut together with an x or y cut: with 5 ghost layers 1 × 2 × 2
+    /// boxes differed from one rank at step 1 by 7.4e-12 and 2 × 1 × 2 by 2.5e-13 (the
+    /// limiter's neighbour-cell strain reads one cell further and the walls clip the boxes
+    /// at the z cut faces); with `HALO_GHOST` = 6 and boxes of ≥ 7 cells, bit for bit.
     #[test]
-    #[ignore = "known: a z cut with an x or y cut and the q limiter is not bit-identical (1x2x2: 7.4e-12 at step 1)"]
     fn halo_blocks_z_and_another_cut_with_the_q_limiter() {
         blocks_against_one_rank(&[([1, 2, 2], true), ([2, 1, 2], true)], false);
     }
@@ -659,7 +658,7 @@ mod tests {
     /// `exact`: every own field bit for bit, else within `TOL`.
     fn blocks_against_one_rank(cases: &[([usize; 3], bool)], exact: bool) {
         const TOL: f64 = 1e-12;
-        let mut g = Grid::new([0.0; 3], [1.0 / 16.0; 3], [14, 13, 16]);
+        let mut g = Grid::new([0.0; 3], [1.0 / 16.0; 3], [14, 14, 16]);
         g.boundary = [Boundary::Free, Boundary::Free, Boundary::Wall];
         let mats = vec![gas(1.4)];
         for &(dims, q_limiter) in cases {
@@ -672,7 +671,8 @@ mod tests {
                 .iter()
                 .map(|h| {
                     let lg = h.block.grid(&g);
-                    let s = make(&lg);
+                    let mut s = make(&lg);
+                    s.set_whole_rows(g.n[1]);
                     let p = fill_block(&g, &lg, &s);
                     (lg, s, p, Vec::new())
                 })

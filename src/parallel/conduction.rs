@@ -23,10 +23,12 @@
 //! another order.
 //!
 //! [`Conductor`] is what the thermal stage holds: under mpirun with more than one rank
-//! and at least one z plane per rank the slabs, else the serial solver; the stage's
+//! the blocks of `super::block_conduction` when the hydro's decomposition cuts x or y,
+//! else with at least one z plane per rank the slabs, else the serial solver; the stage's
 //! fields are replicated between pulses, so the ranks' planes are gathered into every
 //! rank's field after each step ([`SlabConduction::step_replicated`]).
 
+use super::block_conduction::BlockConduction;
 use super::sweep::{Batch, LANE_SUMMARY};
 use super::{any, block_range, Comm};
 use crate::grid::Grid;
@@ -105,6 +107,8 @@ pub struct SlabConduction {
 pub enum Conductor {
     One(Conduction),
     Slabs(SlabConduction),
+    /// px × py × pz blocks with an x or y cut (`super::block_conduction`).
+    Blocks(Box<BlockConduction>),
 }
 
 impl From<Conduction> for Conductor {
@@ -114,9 +118,17 @@ impl From<Conduction> for Conductor {
 }
 
 impl Conductor {
-    /// The slabs when `comm` has more than one rank and every rank gets a z plane, else the
-    /// serial solver on the whole grid.
+    /// On more than one rank the hydro's decomposition (`block::dims`: the fewest ghost
+    /// cells, or `FPIC_BLOCKS`): blocks when it cuts x or y, else z slabs when every rank
+    /// gets a z plane; else the serial solver on the whole grid.
     pub fn new(comm: &dyn Comm, grid: &Grid, params: ThermalParams) -> Result<Conductor, String> {
+        if comm.size() > 1 {
+            if let Ok(d) = super::block::dims(grid, comm.size()) {
+                if d[0] * d[1] > 1 {
+                    return BlockConduction::new(comm, grid, d, params).map(|b| Conductor::Blocks(Box::new(b)));
+                }
+            }
+        }
         if comm.size() > 1 && grid.n[2] >= comm.size() {
             return SlabConduction::new(comm, grid, params).map(Conductor::Slabs);
         }
@@ -129,6 +141,7 @@ impl Conductor {
         match self {
             Conductor::One(c) => c.step(t, rho, mat, materials, dt),
             Conductor::Slabs(s) => s.step_replicated(&*super::world(), t, rho, mat, materials, dt),
+            Conductor::Blocks(b) => b.step_replicated(&*super::world(), t, rho, mat, materials, dt),
         }
     }
 }
@@ -525,19 +538,7 @@ impl SlabConduction {
         }
         self.traffic.gather_bytes += 8 * N;
         self.traffic.collectives += 1;
-        let all = comm.all_gather_f64(&v);
-        let mut out = [0.0; N];
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut vals = all.iter().map(|r| r.get(i).copied().unwrap_or(f64::NAN));
-            let first = vals.next().unwrap_or(f64::NAN);
-            *o = vals.fold(first, |a, b| match how[i] {
-                Fold::Sum => a + b,
-                Fold::Min => a.min(b),
-                Fold::Max => a.max(b),
-                Fold::MaxNan => nan_max(a, b),
-            });
-        }
-        out
+        fold_ranks(comm, v, how)
     }
 
     /// The serial input check's message for the first bad cell, in rank order (every
@@ -547,8 +548,7 @@ impl SlabConduction {
             Err(e) => format!("{e} (cell counted from z plane {} of the grid)", self.own.start),
             Ok(()) => String::new(),
         };
-        let all = if self.ranks > 1 { comm.all_gather_bytes(mine.as_bytes()) } else { vec![mine.into_bytes()] };
-        all.iter().map(|b| String::from_utf8_lossy(b).into_owned()).find(|s| !s.is_empty()).unwrap_or_else(|| "thermal: bad input cell".into())
+        first_error(comm, self.ranks, mine)
     }
 
     /// Send the own edge planes of Tⁿ, ρ and the material to the neighbours and receive
@@ -614,9 +614,9 @@ impl SlabConduction {
     }
 }
 
-/// How [`SlabConduction::reduce`] combines a value over the ranks.
+/// How a value is combined over the ranks ([`fold_ranks`]).
 #[derive(Clone, Copy)]
-enum Fold {
+pub(super) enum Fold {
     Sum,
     Min,
     Max,
@@ -626,12 +626,34 @@ enum Fold {
 
 /// max(a, b) where a NaN wins, as the serial solver's.
 #[inline(always)]
-fn nan_max(a: f64, b: f64) -> f64 {
+pub(super) fn nan_max(a: f64, b: f64) -> f64 {
     if b > a || b.is_nan() {
         b
     } else {
         a
     }
+}
+
+/// `v` combined over the ranks in rank order (one all-gather), element i by `how[i]`: the
+/// same sum on every rank whatever the rank count's grouping.
+pub(super) fn fold_ranks<const N: usize>(comm: &dyn Comm, v: [f64; N], how: [Fold; N]) -> [f64; N] {
+    let all = comm.all_gather_f64(&v);
+    std::array::from_fn(|i| {
+        let mut vals = all.iter().map(|r| r.get(i).copied().unwrap_or(f64::NAN));
+        let first = vals.next().unwrap_or(f64::NAN);
+        vals.fold(first, |a, b| match how[i] {
+            Fold::Sum => a + b,
+            Fold::Min => a.min(b),
+            Fold::Max => a.max(b),
+            Fold::MaxNan => nan_max(a, b),
+        })
+    })
+}
+
+/// The first non-empty message of the ranks in rank order (every rank gets the same text).
+pub(super) fn first_error(comm: &dyn Comm, ranks: usize, mine: String) -> String {
+    let all = if ranks > 1 { comm.all_gather_bytes(mine.as_bytes()) } else { vec![mine.into_bytes()] };
+    all.iter().map(|b| String::from_utf8_lossy(b).into_owned()).find(|s| !s.is_empty()).unwrap_or_else(|| "thermal: bad input cell".into())
 }
 
 #[cfg(test)]

@@ -30,14 +30,15 @@ use crate::hydro::HydroStage;
 use crate::particles::Particles;
 use crate::solver::diagnostics::CriteriaTracker;
 use crate::solver::stage::{DtLimit, Stage, StageError, State};
-use crate::solver::transfer::CellMatter;
 use std::ops::Range;
 use std::rc::Rc;
 
 /// What the deposition needs from a distributed state.
 pub trait Spread {
-    /// The whole grid's matter from a rank's (right on its own cells).
-    fn matter(&self, cm: CellMatter) -> CellMatter;
+    /// The rank's grid: its box of the whole grid (`Block::grid`).
+    fn grid(&self) -> &Grid;
+    /// Every rank's own cells and box, whole-grid indices.
+    fn layout(&self) -> super::deposit::Layout;
     /// Whether particle `i` of the rank's store is its own (not a ghost copy).
     fn is_own(&self, i: usize) -> bool;
     /// Sum over the ranks, in rank order.
@@ -100,7 +101,8 @@ impl Distributed {
         };
         let halo = BlockHalo::new(grid, dims, comm.rank())?;
         let lg = halo.block.grid(grid);
-        let hydro = make(&lg)?;
+        let mut hydro = make(&lg)?;
+        hydro.set_whole_rows(grid.n[1]);
         Ok(Some(Distributed { comm, halo, lg, whole: grid.clone(), hydro, own: Own::Mask(vec![]), active: false }))
     }
 
@@ -422,9 +424,12 @@ impl Stage for Parked {
 }
 
 impl Spread for Distributed {
-    fn matter(&self, cm: CellMatter) -> CellMatter {
-        let material = self.assemble_with(&cm.material, 1, |m| m.to_le_bytes().to_vec(), |c| u16::from_le_bytes([c[0], c[1]]), 2);
-        CellMatter { mass: self.assemble(&cm.mass, 1), density: self.assemble(&cm.density, 1), material }
+    fn grid(&self) -> &Grid {
+        &self.lg
+    }
+    fn layout(&self) -> super::deposit::Layout {
+        let bs = &self.halo.blocks.blocks;
+        super::deposit::Layout { rank: self.comm.rank(), own: bs.iter().map(|b| b.own()).collect(), boxes: bs.iter().map(|b| std::array::from_fn(|a| b.glo[a]..b.ghi[a])).collect() }
     }
     fn is_own(&self, i: usize) -> bool {
         match &self.own {
@@ -447,10 +452,10 @@ fn particle_bytes(strength: bool, damage: bool) -> (usize, usize) {
     (8 * (15 + extra) + 4 + usize::from(damage), 4 + usize::from(damage) + 8 * (15 + extra))
 }
 
-/// Bytes per cell of the deposition's whole-grid arrays on every rank: the cell matter the
-/// rays see (mass, density, material: 18), the J per cell of the step (8), the specific
-/// energy deposited per cell (8) and the cached trace of a whole bunch (18).
-const DEPOSITION_CELL_BYTES: usize = 52;
+/// Bytes per cell of a rank's box in the deposition (`parallel::deposit`): the cell matter
+/// (mass, density, material: 18), the J per cell of the step (8) and the quanta received
+/// (8, during the step); the window of its rays adds 18 per window cell.
+const DEPOSITION_CELL_BYTES: usize = 34;
 
 /// Bytes of a hydro stage's grid-sized arrays on `g`: the node records and clip flags, the
 /// per-cell particle ranges and the remap's spare ones.
@@ -483,12 +488,13 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
         mib(total * pb)
     );
     let blocks = block::Blocks::new(grid, dims, super::slab::HALO_GHOST);
-    let (mut largest, mut largest_grid, mut out_total, mut out_max) = (0, 0, 0, 0);
+    let (mut largest, mut largest_grid, mut out_total, mut out_max, mut largest_box) = (0, 0, 0, 0, 0);
     for (r, b) in blocks.blocks.iter().enumerate() {
         let own = in_region(&b.own());
         let ghosts = in_region(&b.filled()) - own;
         largest = largest.max((own + ghosts) * pb);
         let gb = grid_bytes(&b.grid(grid));
+        largest_box = largest_box.max(b.grid(grid).cells());
         largest_grid = largest_grid.max(gb);
         let t = block::traffic(grid, &blocks, r, n, mb);
         let out: usize = t.iter().sum();
@@ -509,7 +515,7 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
         );
     }
     s += &format!("#     ghost traffic per step: {:.3} MiB sent in all, {:.3} MiB by the busiest rank; {} ghost cells in all\n", mib(out_total), mib(out_max), block::total_ghost_cells(grid, dims));
-    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, box grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store; the deposition's cell matter and field, {:.2} MiB, stay whole on every rank; each rank draws and holds 1/P of the pulse's rays)\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(grid.cells() * DEPOSITION_CELL_BYTES));
+    s += &format!("#     largest rank: store {:.2} MiB = {:.0}% of one rank's, box grid {:.2} MiB = {:.0}% of one rank's (at the start; the stepper keeps a backup copy of the store); deposition {:.2} MiB on the box (cell matter, field and quanta) plus its rays' window (the cells they cross: the rays banded by transverse column, 1/P of them per rank) instead of {:.2} MiB of whole-grid arrays\n", mib(largest), 100.0 * largest as f64 / (total * pb).max(1) as f64, mib(largest_grid), 100.0 * largest_grid as f64 / grid_bytes(grid).max(1) as f64, mib(largest_box * DEPOSITION_CELL_BYTES), mib(grid.cells() * DEPOSITION_CELL_BYTES));
     // the other factorisations, for comparison
     let r = ranks.max(1);
     for pz in (1..=r).rev().filter(|p| r % p == 0) {
@@ -523,6 +529,11 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
             s += &format!("#     instead {} x {} x {}: {:.3} MiB sent per step in all, {:.3} MiB by the busiest rank; {} ghost cells\n", d[0], d[1], d[2], mib(t.iter().sum()), mib(t.iter().copied().max().unwrap_or(0)), block::total_ghost_cells(grid, d));
         }
     }
-    s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated; the conduction runs on z slabs\n";
+    s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
+    s += if dims[0] * dims[1] > 1 {
+        "#     the conduction runs on the same blocks (parallel::block_conduction: a partitioned sweep along every cut axis); its temperature field is gathered whole on every rank after each step\n"
+    } else {
+        "#     the conduction runs on z slabs (parallel::conduction: the z sweep partitioned); its temperature field is gathered whole on every rank after each step\n"
+    };
     s
 }

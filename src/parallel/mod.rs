@@ -3,14 +3,15 @@
 //! ghost layers of the stencil depth, and the distributed partitioned tridiagonal sweep.
 //!
 //! What runs distributed today (`mpirun -n P fpic run`, feature `mpi`): the beam
-//! deposition (rays split evenly over the ranks, per-cell deposits summed exactly as
-//! integer energy quanta) and the dynamic phases of the pulses on a distributed state
+//! deposition (rays banded over the ranks, per-cell deposits summed exactly as integer
+//! energy quanta; on a distributed state per box, `deposit`) and the dynamic phases of the pulses on a distributed state
 //! (`dist`: each rank holds its box of a px × py × pz block decomposition and ghost
 //! layers, `block::BlockHalo`, runs deposition, hydro with split/merge and strength,
 //! damage and EOS on them; dt,
 //! histories, peaks and criteria are reduced over the ranks; the state is gathered at the
 //! end of each phase). Between pulses the state is replicated; the conduction runs on the
-//! z slabs (`conduction`), the relaxation's hydro replicated. Rank 0 alone writes
+//! hydro's blocks (`block_conduction`) when they cut x or y, else on the z slabs
+//! (`conduction`), the relaxation's hydro replicated. Rank 0 alone writes
 //! the outputs. See docs/mpi.md for what is exact and what differs at round-off.
 
 use crate::grid::Grid;
@@ -20,7 +21,9 @@ use std::rc::Rc;
 #[cfg(feature = "mpi")]
 pub mod mpi;
 pub mod block;
+pub mod block_conduction;
 pub mod conduction;
+pub mod deposit;
 pub mod dist;
 pub mod slab;
 pub mod sweep;
@@ -123,6 +126,24 @@ impl Comm for Serial {
             data.to_vec()
         } else {
             Vec::new()
+        }
+    }
+}
+
+/// Return the heap pages freed so far to the system (glibc `malloc_trim`; elsewhere
+/// nothing). After a rank of a distributed run drops the whole initial state, glibc keeps
+/// most of the freed heap mapped (arrays of a few MB land in the heap once the dynamic mmap
+/// threshold has grown past them); trimming lets the rank's resident memory fall to what
+/// it holds.
+pub fn return_freed_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        extern "C" {
+            fn malloc_trim(pad: usize) -> i32;
+        }
+        // SAFETY: malloc_trim only releases free pages of glibc's own heap
+        unsafe {
+            malloc_trim(0);
         }
     }
 }

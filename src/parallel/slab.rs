@@ -55,9 +55,12 @@ use std::ops::Range;
 /// Ghost layers of the distributed state ([`Halo`]), where each step runs whole on a slab:
 /// the remap gets the cell next to the slab's outer face wrong (its sources beyond are
 /// missing), a sliver absorbed there one more, and the preliminary and main step carry
-/// that error three cells further: 5 layers keep the own cells exact (with 4
-/// `halo_slabs_match_one_rank` fails at the second step, 1e-7 relative).
-pub const HALO_GHOST: usize = 5;
+/// that error three cells further: 5 layers keep the own cells exact on z slabs (with 4
+/// `halo_slabs_match_one_rank` fails at the second step, 1e-7 relative). On blocks with a
+/// z cut and another cut the q limiter reads one cell further (its neighbour-cell
+/// strain), and the walls clip the boxes at the z cut faces, so the error reaches one
+/// layer deeper: 6 layers keep `halo_blocks_z_and_another_cut_with_the_q_limiter` exact.
+pub const HALO_GHOST: usize = 6;
 
 /// One rank's slab: own cells `lo..hi` along `axis`, local grid cells `glo..ghi` (own
 /// plus ghost layers, clipped at the domain on a non-periodic axis; may reach past it on
@@ -304,7 +307,7 @@ pub fn describe(grid: &Grid, ranks: usize, plan: &crate::solver::Plan, particles
         }
     }
     if plan.deposition {
-        s += "#   deposition: rays split over the ranks, deposits summed exactly (integer quanta)\n";
+        s += "#   deposition: rays banded over the ranks by transverse column, deposits summed exactly (integer quanta); on a distributed state each rank fetches the matter of the cells its rays cross and sends their deposits to the owners (parallel::deposit)\n";
     }
     if plan.damage {
         s += "#   damage: replicated\n";

@@ -1259,7 +1259,8 @@ struct CellSum {
     /// `MULTI` once a piece of another group arrived (the cell is then gathered);
     /// `PARTIAL` once a piece that is not a whole source box arrived; `DEFERRED` while the
     /// only piece is a whole box inside its own cell, recorded by its particle index (in
-    /// `m`) and not yet summed; plus `PIECE` per piece.
+    /// `m`) and not yet summed; `COPY` once such a particle's fields are copied here
+    /// verbatim (see `copy_deferred`); plus `PIECE` per piece.
     multi: u32,
     m: f64,
     v: f64,
@@ -1275,7 +1276,8 @@ const EMPTY: u32 = u32::MAX;
 const MULTI: u32 = 1;
 const PARTIAL: u32 = 2;
 const DEFERRED: u32 = 4;
-const PIECE: u32 = 8;
+const COPY: u32 = 8;
+const PIECE: u32 = 16;
 
 const EMPTY_SUM: CellSum = CellSum { key: EMPTY, multi: 0, m: 0.0, v: 0.0, me: 0.0, vx: [0.0; 3], mu: [0.0; 3], lo: [0.0; 3], hi: [0.0; 3] };
 
@@ -1320,6 +1322,10 @@ pub struct RemapWindow {
     new_start: Vec<u32>,
     /// Per source particle: 1 when its box lies inside its own cell.
     inside: Vec<u8>,
+    /// Rows (along y) of the whole grid when the grid is a box of it (`Grid::first`; 0:
+    /// the grid's own): the bands of `scatter_layer` are those of the whole grid, so a
+    /// box's cells get their pieces in the one-rank order (`parallel::block`).
+    pub whole_rows: usize,
 }
 
 impl RemapWindow {
@@ -1466,12 +1472,48 @@ unsafe fn materialise(p: &Particles, l: LayerPtr, d: usize) {
     first_piece(p, l, d, q, key, flags, &b, vol, m);
 }
 
+/// Turn a `DEFERRED` cell whose only piece is its particle's whole box into a `COPY`
+/// cell: the particle's fields verbatim (x in `vx`, h in `lo`, u in `mu`, mass in `m`,
+/// ρ in `v`, e in `me`, the deviator and plastic strain in `ms`, the damage fields in
+/// `md`), written back bit for bit at the cell's new index by `write_layer`. So such a
+/// particle keeps its bits whatever its index in the store, which depends on the
+/// particles of the earlier cells (on a rank of a block decomposition, ghost cells
+/// included), not on the cell.
+///
+/// # Safety
+/// Cell `d` of `l` is written by this thread only; the source particle is intact.
+#[inline(always)]
+unsafe fn copy_deferred(p: &Particles, l: LayerPtr, d: usize) {
+    let cell = &mut *l.s.at(d);
+    let q = cell.m.to_bits() as usize;
+    cell.multi = (cell.multi & !DEFERRED) | COPY;
+    cell.m = p.mass[q];
+    cell.v = p.rho[q];
+    cell.me = p.e[q];
+    for a in 0..3 {
+        cell.vx[a] = p.x[a][q];
+        cell.lo[a] = p.h[a][q];
+        cell.mu[a] = p.u[a][q];
+    }
+    if let Some(ss) = p.strength.as_ref() {
+        let e = &mut *l.ms.at(d);
+        for kk in 0..6 {
+            e[kk] = ss.s[kk][q];
+        }
+        e[6] = ss.eps_p[q];
+    }
+    if let Some(dd) = p.damage.as_ref() {
+        *l.md.at(d) = (dd.vp[q], dd.sigma_max[q], dd.fractured[q]);
+    }
+}
+
 /// Scatter source layer `s` into the destination layer sums `lp` (indexed by destination
 /// layer; those `s` reaches must be set). `inside[q]` marks a particle whose box lies in
 /// its own cell: it is one whole piece, and a cell that gets it first only records it
 /// (`DEFERRED`): most such cells get no other piece and keep their particle as it is.
 /// Returns what left through free/outflow faces, in a fixed order.
-fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<LayerPtr>], per: [bool; 3], inside: &[u8]) -> RemapStats {
+#[allow(clippy::too_many_arguments)]
+fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<LayerPtr>], per: [bool; 3], inside: &[u8], whole_rows: usize) -> RemapStats {
     use rayon::prelude::*;
     let [nx, ny, _] = g.n;
     let layer = nx * ny;
@@ -1581,11 +1623,15 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
         }
         lost
     };
-    // bands of consecutive rows (their destination rows stay in cache); the band count
-    // depends on ny only. First every band's rows but its last two, then those: rows
-    // running at the same time are ≥ 3 apart, so their destination rows are disjoint
-    let nb = (ny / ROWS_PER_BAND).max(1);
-    let band = |b: usize| (b * ny / nb, (b + 1) * ny / nb);
+    // bands of consecutive rows (their destination rows stay in cache); the bands are
+    // those of the whole grid's rows (`whole_rows`, of which this grid holds
+    // first[1]..first[1] + ny), its count depends on their number only. First every
+    // band's rows but its last two, then those: rows running at the same time are ≥ 3
+    // apart, so their destination rows are disjoint. A cell thus gets its pieces in the
+    // same order on a box of the grid as on the whole grid.
+    let (j_off, nyw) = (g.first[1], whole_rows.max(g.first[1] + ny));
+    let nb = (nyw / ROWS_PER_BAND).max(1);
+    let band = |b: usize| (b * nyw / nb, (b + 1) * nyw / nb);
     let mut parts: Vec<RemapStats> = Vec::new();
     if nb == 1 {
         parts.extend((0..ny).map(row));
@@ -1596,6 +1642,8 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
                 .map(|b| {
                     let (j0, j1) = band(b);
                     let r = if phase == 0 { j0..j1 - 2 } else { j1 - 2..j1 };
+                    // the band's rows in this grid's indices
+                    let r = r.start.clamp(j_off, j_off + ny) - j_off..r.end.clamp(j_off, j_off + ny) - j_off;
                     r.map(row).collect()
                 })
                 .collect();
@@ -1619,7 +1667,8 @@ fn scatter_layer(g: &Grid, p: &Particles, cs: &[u32], s: usize, lp: &[Option<Lay
 ///
 /// A cell still `DEFERRED` is left as it is: its only piece is the whole box of the only
 /// particle of the same cell, which keeps its index (a particle that crossed no face and
-/// got no piece from a neighbour: the sums would give back its own values, to round-off).
+/// got no piece from a neighbour: the sums would give back its own values, to round-off);
+/// a `COPY` cell (such a particle whose index changed) gets the particle's fields verbatim.
 fn write_layer(g: &Grid, p: &mut Particles, ls: &mut LayerSums, f: usize, new_start: &[u32]) {
     use rayon::prelude::*;
     let [nx, ny, _] = g.n;
@@ -1673,6 +1722,7 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &mut LayerSums, f: usize, new_st
     let strength = sp.is_some();
     let damage = dp.is_some();
     let LayerSums { s: sums, ms, md, multi, clean } = ls;
+    let (sp_copy, dp_copy) = (&sp, &dp);
     let sp = Ptr(sums.as_mut_ptr());
     let (ms, md, multi): (&[[f64; 7]], &[(f64, f64, u8)], &[(usize, Vec<Acc>)]) = (ms, md, multi);
     (0..ny).into_par_iter().for_each(|j| {
@@ -1693,6 +1743,36 @@ fn write_layer(g: &Grid, p: &mut Particles, ls: &mut LayerSums, f: usize, new_st
             let o = new_start[c] as usize;
             if cell.multi & DEFERRED != 0 && cell.multi & MULTI == 0 {
                 // still deferred: the cell keeps its particle (see `remap_scatter`)
+                continue;
+            }
+            if cell.multi & COPY != 0 && cell.multi & MULTI == 0 {
+                // the cell's particle verbatim (`copy_deferred`)
+                // SAFETY: output index o belongs to this cell only.
+                unsafe {
+                    body.set(o, (cell.key >> 16) as u16);
+                    mat.set(o, (cell.key & 0xffff) as u16);
+                    for ax in 0..3 {
+                        x[ax].set(o, cell.vx[ax]);
+                        h[ax].set(o, cell.lo[ax]);
+                        u[ax].set(o, cell.mu[ax]);
+                    }
+                    mass.set(o, cell.m);
+                    rho.set(o, cell.v);
+                    e.set(o, cell.me);
+                    if let Some((s6, ep)) = sp_copy {
+                        let s = ms[lc];
+                        for kk in 0..6 {
+                            s6[kk].set(o, s[kk]);
+                        }
+                        ep.set(o, s[6]);
+                    }
+                    if let Some((vp, sm, fr)) = dp_copy {
+                        let d = md[lc];
+                        vp.set(o, d.0);
+                        sm.set(o, d.1);
+                        fr.set(o, d.2);
+                    }
+                }
                 continue;
             }
             if cell.multi & MULTI != 0 {
@@ -1810,7 +1890,7 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
             let ls = slots[d].as_mut().expect("slot just filled");
             lp[d] = Some(LayerPtr { s: Ptr(ls.s.as_mut_ptr()), ms: Ptr(ls.ms.as_mut_ptr()), md: Ptr(ls.md.as_mut_ptr()) });
         }
-        let lost = scatter_layer(g, p, cell_start, s, &lp, per, &inside);
+        let lost = scatter_layer(g, p, cell_start, s, &lp, per, &inside, w.whole_rows);
         st.removed += lost.removed;
         st.lost_mass += lost.lost_mass;
         st.lost_energy += lost.lost_energy;
@@ -1878,11 +1958,13 @@ pub fn remap_scatter(g: &Grid, p: &mut Particles, cell_start: &mut Vec<u32>, w: 
                                 k += 1;
                                 continue;
                             }
-                            // a deferred cell keeps its particle when that is the cell's only
-                            // one and keeps its index (the sums would give back its values)
-                            let keeps = cell.multi == PIECE | DEFERRED && cs[c] as usize == t && cs[c + 1] as usize == t + 1;
-                            if cell.multi & DEFERRED != 0 && !keeps {
-                                materialise(pr, lsp, lc);
+                            // a deferred cell (its only piece the whole box of its only
+                            // particle) keeps that particle bit for bit: in place when its
+                            // index is unchanged, else copied (the sums would give back its
+                            // values to round-off only, and whether the index changes
+                            // depends on the store, not on the cell)
+                            if cell.multi & DEFERRED != 0 && !(cs[c] as usize == t && cs[c + 1] as usize == t + 1) {
+                                copy_deferred(pr, lsp, lc);
                             }
                             t += 1;
                         }

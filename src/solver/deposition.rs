@@ -3,7 +3,9 @@
 //! particles. The bunch's time profile spreads the energy over the steps it overlaps
 //! (power, not a single kick), and the stage limits dt so that a bunch spans several
 //! steps. Rays are drawn once per pulse (deterministic), with that pulse's beam offset;
-//! under MPI each rank draws and holds only its share of them.
+//! under MPI each rank draws its share of them by index and then keeps the rays of its
+//! transverse band (`parallel::deposit`); on a distributed state a rank holds only the
+//! cells of its box and of its rays' window.
 
 use super::stage::{DtLimit, StageError, State};
 use super::transfer;
@@ -111,6 +113,8 @@ pub struct DepositionStage {
     e_cell: Vec<f64>,
     /// The ranks the pulse's rays are split over (the world of the thread that drew them).
     comm: std::rc::Rc<dyn crate::parallel::Comm>,
+    /// Under MPI: every rank's window, the cells its rays cross (`parallel::deposit`).
+    windows: Vec<crate::parallel::block::Region>,
 }
 
 impl DepositionStage {
@@ -137,11 +141,13 @@ impl DepositionStage {
             work: trace::Workspace::new(),
             e_cell: Vec::new(),
             comm: crate::parallel::world(),
+            windows: Vec::new(),
         })
     }
 
-    /// Draw this pulse's rays (with the pulse's offset or wheel rotation).
-    pub fn start_pulse(&mut self, s: &Scene, k: usize, t_pulse: f64) {
+    /// Draw this pulse's rays (with the pulse's offset or wheel rotation). Collective under
+    /// MPI.
+    pub fn start_pulse(&mut self, s: &Scene, k: usize, t_pulse: f64) -> Result<(), String> {
         let b = s.beam.as_ref().unwrap();
         let mut off = if b.pulses.offsets.is_empty() { [0.0; 3] } else { b.pulses.offsets[k % b.pulses.offsets.len()] };
         if let Some(r) = &b.pulses.rotation {
@@ -152,40 +158,69 @@ impl DepositionStage {
         }
         let spec = beam_spec(b);
         let g = s.target.domain.grid();
-        // MPI: a rank draws only its share of the ray indices (each ray is a function of
-        // its index, so the shares together are the one-rank draw bit for bit); the tracer
-        // reduces the quantum's count and maximum over the ranks
+        // MPI: a rank draws its share of the ray indices (each ray is a function of its
+        // index, so the shares together are the one-rank draw bit for bit) for the energy
+        // of the rays that miss the domain and the rays per entry column across the beam;
+        // then it draws them all again and keeps the rays of its band of columns
+        // (`parallel::deposit`: the cells they cross form a narrow box, the rank's window).
+        // The set of rays, and with it the field, is the one-rank set; a rank never holds
+        // more rays than it keeps. The tracer reduces the quantum's count and maximum over
+        // the ranks.
         let comm = crate::parallel::world();
-        let share = crate::parallel::share(self.n_rays, comm.size(), comm.rank());
-        let rays = optics::rays_range(&spec, self.n_rays, off, share).unwrap_or_default();
+        let (p, me) = (comm.size(), comm.rank());
+        let share = crate::parallel::share(self.n_rays, p, me);
+        let axis = b.direction;
+        let axis = crate::parallel::deposit::band_axis(&g, axis);
+        let col = |r: &Ray| trace::entry_ijk(&g, r).map(|c| c[axis]);
+        let mut own_missed = Vec::new();
+        let mut hist = vec![0u64; if p > 1 { g.n[axis] } else { 0 }];
+        let kept = optics::rays_range_kept(&spec, self.n_rays, off, share.clone(), |_, r| match clip(&g, &r) {
+            None => {
+                own_missed.push(r.weight * r.energy_j);
+                None
+            }
+            Some(c) if p == 1 => Some(c),
+            Some(c) => {
+                if let Some(k) = col(&c) {
+                    hist[k] += 1;
+                }
+                None
+            }
+        })
+        .unwrap_or_default();
         // the energy of the rays that miss the domain, summed in index order as one rank
         // does: each rank continues the sum from the ranks before it
         let mut missed = 0.0f64;
-        let mut own_missed = Vec::new();
-        // in place: the pulse's rays are not held twice
-        self.rays = rays
-            .into_iter()
-            .filter_map(|r| {
-                let c = clip(&g, &r);
-                if c.is_none() {
-                    own_missed.push(r.weight * r.energy_j);
-                }
-                c
-            })
-            .collect();
-        for r in 0..comm.size() {
-            if r == comm.rank() {
+        for r in 0..p {
+            if r == me {
                 for e in &own_missed {
                     missed += e;
                 }
             }
-            if comm.size() > 1 {
+            if p > 1 {
                 let mut b = missed.to_le_bytes().to_vec();
                 comm.broadcast_bytes(r, &mut b);
                 missed = b.get(..8).and_then(|x| x.try_into().ok()).map_or(f64::NAN, f64::from_le_bytes);
             }
         }
         self.missed_j = missed;
+        if p > 1 {
+            comm.sum_u64(&mut hist);
+            let band = crate::parallel::deposit::bands(&hist, p);
+            // a ray the clip lets in that the tracer finds missing stays with its index's rank
+            self.rays = optics::rays_range_kept(&spec, self.n_rays, off, 0..self.n_rays, |i, r| {
+                let c = clip(&g, &r)?;
+                let mine = match col(&c) {
+                    Some(k) => band[k] == me,
+                    None => share.contains(&i),
+                };
+                mine.then_some(c)
+            })
+            .unwrap_or_default();
+            self.windows = crate::parallel::deposit::windows(&g, &self.rays, &*comm);
+        } else {
+            self.rays = kept;
+        }
         self.comm = comm;
         // in the order of their entry cells: the tracer's caches stay warm
         trace::order_rays(&g, &mut self.rays);
@@ -193,6 +228,7 @@ impl DepositionStage {
         if b.pulses.offsets.len() > 1 || b.pulses.rotation.is_some() {
             self.cache = None;
         }
+        Ok(())
     }
 
     /// How close to the bunch's end (s) counts as its end: 1e-12 of the window, and a few
@@ -218,9 +254,9 @@ impl DepositionStage {
         self.run_spread(st, dt, None)
     }
 
-    /// [`run`](Self::run) on a rank of a distributed state (`parallel::dist`): the matter
-    /// the rays see is the whole grid's, assembled from every rank's own cells, and the
-    /// energy given is summed over the ranks' own particles.
+    /// [`run`](Self::run) on a rank of a distributed state (`parallel::dist`): the rank
+    /// holds the matter and the deposits of its box and of its rays' window only
+    /// (`parallel::deposit`), and the energy given is summed over the ranks' own particles.
     pub fn run_spread(&mut self, st: &mut State, dt: f64, spread: Option<&dyn crate::parallel::dist::Spread>) -> Result<(), StageError> {
         let (t0, t1) = (st.time - self.t_pulse, st.time + dt - self.t_pulse);
         let end = self.window.1;
@@ -229,10 +265,10 @@ impl DepositionStage {
         if f <= 0.0 {
             return Ok(());
         }
-        let mut cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
         if let Some(sp) = spread {
-            cm = sp.matter(cm);
+            return self.run_box(st, f, sp);
         }
+        let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
         let whole = f >= 1.0 - 1e-15;
         let cached = match &self.cache {
             Some((d, m, e, sm)) if whole && *d == cm.density && *m == cm.material => {
@@ -253,10 +289,7 @@ impl DepositionStage {
             }
         };
         let e_cell = &self.e_cell;
-        let given = match spread {
-            Some(sp) => sp.sum(transfer::add_cell_energy_counted(&st.grid, &mut st.particles, &cm.mass, e_cell, &|i| sp.is_own(i))),
-            None => transfer::add_cell_energy(&st.grid, &mut st.particles, &cm.mass, e_cell),
-        };
+        let given = transfer::add_cell_energy(&st.grid, &mut st.particles, &cm.mass, e_cell);
         st.deposited_energy += given;
         st.escaped_energy += sum.escaped_j + f * self.missed_j + (sum.deposited_j - given);
         if let Some(d) = st.deposited_per_cell.as_mut() {
@@ -269,6 +302,43 @@ impl DepositionStage {
                 let full = st.materials.get(mat).map_or(0.0, |mm| mm.density * vc);
                 if m > 0.0 && m >= 1e-3 * full {
                     *x += e / m;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The fraction `f` of the bunch on a rank of a distributed state: the matter of the
+    /// rank's box from its particles (right on its own cells and the ghost layers next to
+    /// them), the field on its box from `parallel::deposit` (the one-rank field bit for
+    /// bit), handed to the box's particles; the energy given summed over the own particles,
+    /// the specific energy per cell updated on the own cells of the whole grid's array
+    /// (the other ranks' cells are filled in when the state is gathered).
+    fn run_box(&mut self, st: &mut State, f: f64, sp: &dyn crate::parallel::dist::Spread) -> Result<(), StageError> {
+        let lg = sp.grid();
+        let lay = sp.layout();
+        let cm = transfer::cell_matter(lg, &st.particles, st.materials.len());
+        let sum = crate::parallel::deposit::deposit(&mut self.work, &st.grid, &lay, &self.windows, &cm.density, &cm.material, &self.tables, &self.rays, f, trace::LANES_DEFAULT, &*self.comm, &mut self.e_cell).map_err(StageError::Fatal)?;
+        let e_box = &self.e_cell;
+        let given = sp.sum(transfer::add_cell_energy_counted(lg, &mut st.particles, &cm.mass, e_box, &|i| sp.is_own(i)));
+        st.deposited_energy += given;
+        st.escaped_energy += sum.escaped_j + f * self.missed_j + (sum.deposited_j - given);
+        if let Some(d) = st.deposited_per_cell.as_mut() {
+            let vc = st.grid.cell_volume();
+            let (own, bx) = (&lay.own[lay.rank], &lay.boxes[lay.rank]);
+            let g = &st.grid;
+            for k in own[2].clone() {
+                for j in own[1].clone() {
+                    for i in own[0].clone() {
+                        let c = lg.idx(i - bx[0].start, j - bx[1].start, k - bx[2].start);
+                        let (m, mat, e) = (cm.mass[c], cm.material[c] as usize, e_box[c]);
+                        let full = st.materials.get(mat).map_or(0.0, |mm| mm.density * vc);
+                        if m > 0.0 && m >= 1e-3 * full {
+                            if let Some(x) = d.get_mut(g.idx(i, j, k)) {
+                                *x += e / m;
+                            }
+                        }
+                    }
                 }
             }
         }

@@ -602,9 +602,11 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             backup = st.particles.clone();
             melt = Vec::new();
             refresh_melt(&st, &eos, &mut melt);
+            // the whole state, its backup and the replicated stage are freed
+            crate::parallel::return_freed_heap();
         }
         if let Some(d) = dep.as_mut() {
-            d.start_pulse(s, k, t_pulse);
+            d.start_pulse(s, k, t_pulse)?;
         }
         while st.time < t_end * (1.0 - 1e-12) {
             // checkpoints: when due, and on SIGINT/SIGTERM
@@ -628,7 +630,9 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 if let Some(ds) = dist.as_ref().filter(|d| d.active) {
                     let (parts, cs) = ds.gather(&mut st.particles, false)?;
                     caches[0] = cs;
-                    whole = Some(State { particles: parts, ..st.clone() });
+                    // each rank updated the specific energy deposited on its own cells
+                    let dep = st.deposited_per_cell.as_ref().map(|d| ds.assemble(d, 1));
+                    whole = Some(State { particles: parts, deposited_per_cell: dep, ..st.clone() });
                     let mut b = book.clone();
                     b.criteria = ds.merged_criteria(&book.criteria, s)?;
                     ck_book = Some(b);
@@ -818,6 +822,10 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             let (parts, cs) = ds.gather(&mut st.particles, true)?;
             book.criteria = ds.merged_criteria(&book.criteria, s)?;
             st.particles = parts;
+            // each rank updated the specific energy deposited on its own cells
+            if let Some(d) = st.deposited_per_cell.as_mut() {
+                *d = ds.assemble(d, 1);
+            }
             if let Some(h) = dynamic.first_mut().filter(|_| k + 1 < n_pulses) {
                 *h = super::stages::hydro(s, &plan, &eos)?;
                 h.set_cache(cs);

@@ -12,15 +12,18 @@ use rayon::prelude::*;
 /// Cell material marker for vacuum.
 pub const VACUUM: u16 = u16::MAX;
 
-/// Up to 8 (cell, overlap volume m³) of particle `i`'s box with the grid cells.
+/// Up to 8 (cell, overlap volume m³) of particle `i`'s box with the grid cells (cells of
+/// `g`, which may be a box of the whole grid, `Grid::first`).
 #[inline]
 pub fn overlaps(g: &Grid, p: &Particles, i: usize, out: &mut [(usize, f64); 8]) -> usize {
     let mut lo = [0usize; 3];
     let mut cnt = [0usize; 3];
     let mut w = [[0.0f64; 2]; 3];
     for a in 0..3 {
-        let x0 = (p.x[a][i] - 0.5 * p.h[a][i] - g.origin[a]) / g.dx[a];
-        let x1 = (p.x[a][i] + 0.5 * p.h[a][i] - g.origin[a]) / g.dx[a];
+        // a box grid of a distributed run (`Grid::first`): the whole grid's coordinate less
+        // an integer, exact (f − k for 0 ≤ k ≤ f < 2⁵³), so the weights are one rank's bits
+        let x0 = (p.x[a][i] - 0.5 * p.h[a][i] - g.origin[a]) / g.dx[a] - g.first[a] as f64;
+        let x1 = (p.x[a][i] + 0.5 * p.h[a][i] - g.origin[a]) / g.dx[a] - g.first[a] as f64;
         let n = g.n[a] as f64;
         let (x0, x1) = (x0.clamp(0.0, n), x1.clamp(0.0, n));
         if x1 <= x0 {

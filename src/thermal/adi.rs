@@ -109,7 +109,7 @@ impl BoundaryCondition {
         }
     }
     /// Ambient (or imposed) temperature (K).
-    fn ambient(&self) -> f64 {
+    pub(crate) fn ambient(&self) -> f64 {
         match *self {
             BoundaryCondition::Insulated => 0.0,
             BoundaryCondition::Fixed { t } => t,
@@ -119,7 +119,7 @@ impl BoundaryCondition {
     /// Surface resistance 1/h (m²K/W) at the cell temperature `ts` with material
     /// emissivity `eps_mat`: 0 for fixed T, ∞ for insulated.
     #[inline]
-    fn resistance(&self, ts: f64, eps_mat: f64) -> f64 {
+    pub(crate) fn resistance(&self, ts: f64, eps_mat: f64) -> f64 {
         match *self {
             BoundaryCondition::Insulated => f64::INFINITY,
             BoundaryCondition::Fixed { .. } => 0.0,
@@ -218,7 +218,7 @@ unsafe impl Sync for SyncPtr {}
 /// and `kb`: 2 ka kb / (ka + kb) / Δx² (`inv_dx2` = 1/Δx²), the exact series resistance of
 /// the two half cells; 0 when either is 0 (vacuum).
 #[inline(always)]
-fn harmonic_g(ka: f64, kb: f64, inv_dx2: f64) -> f64 {
+pub(crate) fn harmonic_g(ka: f64, kb: f64, inv_dx2: f64) -> f64 {
     let s = ka + kb;
     // a plain select (not f64::max, whose NaN rule does not vectorise well)
     let den = if s > f64::MIN_POSITIVE { s } else { f64::MIN_POSITIVE };
@@ -532,6 +532,56 @@ unsafe fn finish_row_avx2(t0: &[f64], g: &[f64], xp: &[f64], x: &mut [f64], chg:
         _mm256_storeu_pd(chg.as_mut_ptr().add(l), _mm256_blendv_pd(c, a, take));
     }
     finish_row(&t0[m4..], &g[m4..], &xp[m4..], &mut x[m4..], &mut chg[m4..]);
+}
+
+/// The z sweep's finish of one position for an extrapolated iterate, in one loop four
+/// lanes at a time: g = [`extrapolate`](t0, t_old, f), x := t0 + xp, chg := max(chg,
+/// |x − g|) (a NaN sticks), and with `first` t_old := t0, with `guess` guess := g. The
+/// same operations per lane as the iterate loop, [`finish_row_avx2`] and the stores of
+/// [`ZFinish::row`], so the same bits, without the iterate's round trip through memory.
+///
+/// Safety: AVX2; `t_old` (read before it is written, lane by lane) and `guess` valid for
+/// `x.len()` values and not overlapping the slices.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn finish_extrapolated_avx2(t0: &[f64], t_old: *mut f64, f: f64, xp: &[f64], x: &mut [f64], chg: &mut [f64], first: bool, guess: Option<*mut f64>) {
+    use std::arch::x86_64::*;
+    let m = x.len();
+    let (t0, xp, chg) = (&t0[..m], &xp[..m], &mut chg[..m]);
+    let m4 = m - m % 4;
+    let (sign, half, fv) = (_mm256_set1_pd(-0.0), _mm256_set1_pd(0.5), _mm256_set1_pd(f));
+    for l in (0..m4).step_by(4) {
+        let a = _mm256_loadu_pd(t0.as_ptr().add(l));
+        // extrapolate(): max_pd(x, h) = x > h ? x : h, as its select
+        let tp = _mm256_loadu_pd(t_old.add(l));
+        let g = _mm256_max_pd(_mm256_add_pd(a, _mm256_mul_pd(fv, _mm256_sub_pd(a, tp))), _mm256_mul_pd(half, a));
+        let v = _mm256_add_pd(a, _mm256_loadu_pd(xp.as_ptr().add(l)));
+        _mm256_storeu_pd(x.as_mut_ptr().add(l), v);
+        let d = _mm256_andnot_pd(sign, _mm256_sub_pd(v, g));
+        let c = _mm256_loadu_pd(chg.as_ptr().add(l));
+        let take = _mm256_or_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, c), _mm256_cmp_pd::<_CMP_UNORD_Q>(d, d));
+        _mm256_storeu_pd(chg.as_mut_ptr().add(l), _mm256_blendv_pd(c, d, take));
+        if first {
+            _mm256_storeu_pd(t_old.add(l), a);
+        }
+        if let Some(gp) = guess {
+            _mm256_storeu_pd(gp.add(l), g);
+        }
+    }
+    for l in m4..m {
+        let g = extrapolate(t0[l], *t_old.add(l), f);
+        let v = t0[l] + xp[l];
+        x[l] = v;
+        let d = (v - g).abs();
+        chg[l] = if (d > chg[l]) | d.is_nan() { d } else { chg[l] };
+        if first {
+            *t_old.add(l) = t0[l];
+        }
+        if let Some(gp) = guess {
+            *gp.add(l) = g;
+        }
+    }
 }
 
 /// max(a, b) where a NaN wins (f64::max drops it): a non-finite change must be seen.
@@ -1034,20 +1084,39 @@ fn plane_coef(cx: &PassCtx, p: usize, k: &mut [f64], g: &mut [f64], rs: &mut [f6
     let o = p * pl;
     let (t, h, r, mc) = (&cx.t[o..o + pl], &cx.h[o..o + pl], &cx.rho[o..o + pl], &cx.mat[o..o + pl]);
     let (k, g) = (&mut k[..pl], &mut g[..pl]);
-    match cx.iterate {
-        Iterate::Start => g.copy_from_slice(t),
-        Iterate::Extrapolate { t_prev, f } => extrapolate_plane(t, &t_prev[o..o + pl], f, g, avx2),
-        Iterate::Array(a) => g.copy_from_slice(&a[o..o + pl]),
-    }
     let theta = cx.theta;
     let (mut bad, mut same) = (false, true);
     let fast = cx.info[p].one.filter(|_| cx.info[p].fast).and_then(|m0| {
         let pr = &cx.props[m0 as usize];
         pr.k.uniform().zip(pr.cp.uniform()).map(|(ku, cu)| (pr, ku, cu))
     });
+    // a plane of this task with uniform tables, on AVX2: the iterate, the coefficients
+    // and the input check in one loop (`coef_plane_avx2`)
+    let fused = cfg!(target_arch = "x86_64") && avx2 && fast.is_some() && own.is_some();
+    match cx.iterate {
+        Iterate::Start => g.copy_from_slice(t),
+        Iterate::Extrapolate { .. } if fused => {}
+        Iterate::Extrapolate { t_prev, f } => extrapolate_plane(t, &t_prev[o..o + pl], f, g, avx2),
+        Iterate::Array(a) => g.copy_from_slice(&a[o..o + pl]),
+    }
     if let Some((pr, ku, cu)) = fast {
         match own {
             None => k_uniform(&ku, theta, t, g, k, avx2),
+            #[cfg(target_arch = "x86_64")]
+            Some((cap, w)) if fused => {
+                let ext = match cx.iterate {
+                    Iterate::Extrapolate { t_prev, f } => Some((&t_prev[o..o + pl], f)),
+                    _ => None,
+                };
+                // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
+                (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, ext, g, r, k, cap, if cx.check { Some(w) } else { None }) };
+                if cx.surface {
+                    for c in 0..pl {
+                        let tm = t[c] + theta * (g[c] - t[c]);
+                        rs[c] = cx.sbc.resistance(tm, pr.eps.at(tm));
+                    }
+                }
+            }
             Some((cap, w)) => {
                 coef_uniform(&ku, &cu, theta, t, g, r, k, cap, avx2);
                 if cx.surface {
@@ -1201,7 +1270,16 @@ impl Finish for ZFinish<'_> {
         let gl = &mut self.glane[..m];
         // SAFETY: the cells c0..c0 + m of every field belong to this task (z_row_impl)
         unsafe {
-            {
+            // an extrapolated iterate on AVX2: iterate, finish and the first pass's stores
+            // in one loop (same bits)
+            let fused = cfg!(target_arch = "x86_64") && self.avx2 && matches!(cx.source, Source::Extrapolate(_));
+            if fused {
+                #[cfg(target_arch = "x86_64")]
+                if let Source::Extrapolate(f) = cx.source {
+                    let guess = if cx.first && cx.keep_guess { Some(cx.guess.0.add(c0)) } else { None };
+                    finish_extrapolated_avx2(sl(cx.t.0.add(c0), m), cx.t_old.0.add(c0), f, xp, x, chg, cx.first, guess);
+                }
+            } else {
                 let t0 = sl(cx.t.0.add(c0), m);
                 match cx.source {
                     Source::Start => gl.copy_from_slice(t0),
@@ -1474,6 +1552,90 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
         _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
     }
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
+}
+
+/// [`extrapolate_plane`] (with `ext`: T⁽ᵐ⁾ from Tⁿ⁻¹ and the step ratio; without, `g`
+/// already holds the iterate), [`coef_uniform`] and, with `w`, [`check_plane`] of one
+/// plane in one loop, four cells at a time: the same operations per cell as the three
+/// kernels, so the same bits, with one pass over the plane instead of three. Returns
+/// (a cell is bad, Tⁿ equals `w`) as [`check_plane`] ((false, true) without `w`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn coef_plane_avx2(
+    ku: &Uniform,
+    cu: &Uniform,
+    theta: f64,
+    t0: &[f64],
+    ext: Option<(&[f64], f64)>,
+    g: &mut [f64],
+    r: &[f64],
+    k: &mut [f64],
+    cap: &mut [f64],
+    w: Option<&[f64]>,
+) -> (bool, bool) {
+    use std::arch::x86_64::*;
+    let n = k.len();
+    let (t0, g, r, cap) = (&t0[..n], &mut g[..n], &r[..n], &mut cap[..n]);
+    let n4 = n - n % 4;
+    let th = _mm256_set1_pd(theta);
+    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
+    let (zero, inf) = (_mm256_setzero_pd(), _mm256_set1_pd(f64::INFINITY));
+    let (mut ok, mut eq) = (0b1111, 0b1111);
+    let fv = _mm256_set1_pd(ext.map_or(0.0, |e| e.1));
+    for c in (0..n4).step_by(4) {
+        let a = _mm256_loadu_pd(t0.as_ptr().add(c));
+        let b = match ext {
+            // extrapolate(): x = t + f (t − t_prev), at least t/2; max_pd(x, h) = x > h ? x : h
+            Some((tp, _)) => {
+                let x = _mm256_add_pd(a, _mm256_mul_pd(fv, _mm256_sub_pd(a, _mm256_loadu_pd(tp.as_ptr().add(c)))));
+                let b = _mm256_max_pd(x, _mm256_mul_pd(half, a));
+                _mm256_storeu_pd(g.as_mut_ptr().add(c), b);
+                b
+            }
+            None => _mm256_loadu_pd(g.as_ptr().add(c)),
+        };
+        let d = _mm256_sub_pd(b, a);
+        _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
+        // as coef_uniform_avx2
+        let abs = |v| _mm256_andnot_pd(sign, v);
+        let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
+        let big = _mm256_movemask_pd(bigm);
+        let rr = _mm256_loadu_pd(r.as_ptr().add(c));
+        let v = if big == 0 {
+            cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
+        } else {
+            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), cu.integral4(a)), d);
+            if big == 0b1111 {
+                chord
+            } else {
+                _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
+            }
+        };
+        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
+        if let Some(w) = w {
+            // check_plane_impl: 0 < ρ < ∞ and 0 < T < ∞ (ordered compares: NaN fails), T = w
+            let good = _mm256_and_pd(
+                _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(rr, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(rr, inf)),
+                _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(a, zero), _mm256_cmp_pd::<_CMP_LT_OQ>(a, inf)),
+            );
+            ok &= _mm256_movemask_pd(good);
+            eq &= _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(a, _mm256_loadu_pd(w.as_ptr().add(c))));
+        }
+    }
+    if let Some((tp, f)) = ext {
+        extrapolate_plane_impl(&t0[n4..], &tp[n4..n], f, &mut g[n4..]);
+    }
+    coef_uniform_impl(ku, cu, theta, &t0[n4..], &g[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
+    let (mut bad, mut same) = (ok != 0b1111, eq == 0b1111);
+    if let Some(w) = w {
+        let (b, s) = check_plane_impl(&t0[n4..], &r[n4..], &w[n4..n]);
+        bad |= b;
+        same &= s;
+    } else {
+        (bad, same) = (false, true);
+    }
+    (bad, same)
 }
 
 /// k alone, as in [`coef_uniform_impl`] (same arithmetic, so the same bits): for the

@@ -463,6 +463,13 @@ fn rel(a: f64, b: f64) -> f64 {
 /// Run until t_end checking, after each step, positivity and finiteness; returns steps and
 /// the smallest density seen.
 fn run_checked(stage: &mut HydroStage, g: &Grid, p: &mut Particles, t_end: f64, max_steps: usize) -> Result<(usize, f64, bool), String> {
+    run_checked_probe(stage, g, p, t_end, max_steps, None)
+}
+
+/// [`run_checked`], calling `probe` once on the particles at t = its time (the step
+/// before it is shortened to end there).
+#[allow(clippy::type_complexity)]
+fn run_checked_probe(stage: &mut HydroStage, g: &Grid, p: &mut Particles, t_end: f64, max_steps: usize, mut probe: Option<(f64, &mut dyn FnMut(&Particles))>) -> Result<(usize, f64, bool), String> {
     let mut t = 0.0;
     let mut steps = 0;
     let mut rho_min = f64::INFINITY;
@@ -473,9 +480,20 @@ fn run_checked(stage: &mut HydroStage, g: &Grid, p: &mut Particles, t_end: f64, 
             dt *= 0.1;
         }
         dt = dt.min(t_end - t);
+        if let Some((tp, _)) = probe.as_ref() {
+            if t < *tp {
+                dt = dt.min(tp - t);
+            }
+        }
         stage.step(g, p, dt).map_err(|v| format!("step {steps}, t = {t:.4e}: {}", v.what))?;
         t += dt;
         steps += 1;
+        if let Some((tp, f)) = probe.as_mut() {
+            if t >= *tp * (1.0 - 1e-12) {
+                f(p);
+                probe = None;
+            }
+        }
         for i in 0..p.len() {
             rho_min = rho_min.min(p.rho[i]);
             if !(p.rho[i] > 0.0) || !p.e[i].is_finite() || !p.u[0][i].is_finite() {
@@ -643,7 +661,20 @@ pub fn extremes(level: usize) -> Result<Vec<Metric>, String> {
         let before = totals(&p);
         // γ = 1.4, p = 1: escape speed 2c/(γ−1) = 5c = 5.9; the slab (half-width 0.03) thins
         // and the density at its front falls below 1e-4 (level 0: at t ≈ 0.62, front at 3.7)
-        let (steps, rho_min, healthy) = run_checked(&mut stage, &g, &mut p, 0.65, 200_000)?;
+        // The leading edge of the gas (the outer face of the outermost particle box) at
+        // t = 0.4, while every front below 9.9 is still inside the domain: its mean speed
+        // (x_f − 0.03)/t against the escape speed, the largest speed of the exact solution
+        // (Zel'dovich & Raizer, ch. I §11; Toro 2009 §4.3.4: the front of a rarefaction into
+        // vacuum moves at u + 2c/(γ−1)).
+        let (t_probe, x0) = (0.4, 0.03);
+        let (mut front, mut u_max) = (f64::NAN, f64::NAN);
+        let mut at = |q: &Particles| {
+            front = (0..q.len()).map(|i| q.x[0][i].abs() + 0.5 * q.h[0][i]).fold(0.0, f64::max);
+            u_max = q.u[0].iter().fold(0.0, |a: f64, v| a.max(v.abs()));
+        };
+        let (steps, rho_min, healthy) = run_checked_probe(&mut stage, &g, &mut p, 0.65, 200_000, Some((t_probe, &mut at)))?;
+        let escape = 2.0 * (1.4f64 * 1.0 / 1.0).sqrt() / 0.4;
+        let front_speed = (front - x0) / t_probe;
         let rho_min = p.rho.iter().cloned().fold(f64::INFINITY, f64::min).min(rho_min);
         let after = totals(&p);
         let de = (after.energy + stage.lost.lost_energy - before.energy).abs() / before.energy;
@@ -652,6 +683,11 @@ pub fn extremes(level: usize) -> Result<Vec<Metric>, String> {
         out.push(metric("extreme-vacuum-expansion", &res, g.cells(), rt, "min_density_ratio", rho_min, 1e-4, (rho_min / 1e-4 - 1.0).max(0.0), 0.0));
         out.push(metric("extreme-vacuum-expansion", &res, g.cells(), rt, "energy_rel_error", de, 0.0, de, 1e-3));
         out.push(metric("extreme-vacuum-expansion", &res, g.cells(), rt, "healthy", healthy as u8 as f64, 1.0, (!healthy) as u8 as f64, 0.0));
+        // reported, not asserted (validation/hydro-extremes/README.md): a value above 1 means the
+        // leading gas outruns the escape speed (its box edge; the fastest particle velocity
+        // beside it)
+        out.push(metric("extreme-vacuum-expansion", &res, g.cells(), rt, "front_speed_over_escape", front_speed / escape, 1.0, (front_speed / escape - 1.0).abs(), f64::INFINITY));
+        out.push(metric("extreme-vacuum-expansion", &res, g.cells(), rt, "max_particle_speed_over_escape", u_max / escape, 1.0, (u_max / escape - 1.0).abs(), f64::INFINITY));
     }
     // (b) 100 kJ/g cell in tungsten
     {

@@ -21,9 +21,11 @@ pub fn cases() -> Vec<Case> {
         c("beam-bragg-depth", true, None, beam::bragg_depth),
         c("beam-focused-waist", true, None, beam::focused_waist),
         c("beam-convergence", false, Some(1.0), beam::convergence),
-        c("hydro-sod-x", true, Some(0.8), |l| hydro::sod(0, l)),
-        c("hydro-sod-y", false, Some(0.8), |l| hydro::sod(1, l)),
-        c("hydro-sod-z", false, Some(0.8), |l| hydro::sod(2, l)),
+        // Sod runs n×2×2 cells: the harness's order in h = cells^(−1/3) is 3× the order in
+        // Δx, so 2.4 is the README's 0.8 in Δx (0.8 here had asked for 0.27)
+        c("hydro-sod-x", true, Some(2.4), |l| hydro::sod(0, l)),
+        c("hydro-sod-y", false, Some(2.4), |l| hydro::sod(1, l)),
+        c("hydro-sod-z", false, Some(2.4), |l| hydro::sod(2, l)),
         c("hydro-sedov", false, None, hydro::sedov),
         c("hydro-noh", false, None, hydro::noh),
         c("hydro-noh-spherical", false, None, hydro::noh_spherical),
