@@ -731,6 +731,9 @@ struct PassCtx<'a> {
     iterate: Iterate<'a>,
     /// Check the input cells (a step's first pass).
     check: bool,
+    /// `h` holds ∫Cp dT at Tⁿ on every plane (Picard steps: carried by [`Conduction::accept`]),
+    /// so the chord reads it instead of evaluating the table at Tⁿ (the same bits).
+    carry_h: bool,
     domain: [BoundaryCondition; 6],
     sbc: BoundaryCondition,
     amb: [f64; 6],
@@ -1109,7 +1112,7 @@ fn plane_coef(cx: &PassCtx, p: usize, k: &mut [f64], g: &mut [f64], rs: &mut [f6
                     _ => None,
                 };
                 // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
-                (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, ext, g, r, k, cap, if cx.check { Some(w) } else { None }) };
+                (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, ext, g, r, k, cap, if cx.check { Some(w) } else { None }, if cx.carry_h { Some(h) } else { None }) };
                 if cx.surface {
                     for c in 0..pl {
                         let tm = t[c] + theta * (g[c] - t[c]);
@@ -1558,7 +1561,8 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
 /// already holds the iterate), [`coef_uniform`] and, with `w`, [`check_plane`] of one
 /// plane in one loop, four cells at a time: the same operations per cell as the three
 /// kernels, so the same bits, with one pass over the plane instead of three. Returns
-/// (a cell is bad, Tⁿ equals `w`) as [`check_plane`] ((false, true) without `w`).
+/// (a cell is bad, Tⁿ equals `w`) as [`check_plane`] ((false, true) without `w`). With `h0`,
+/// ∫Cp dT at Tⁿ is read from it instead of evaluated.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
@@ -1573,6 +1577,7 @@ unsafe fn coef_plane_avx2(
     k: &mut [f64],
     cap: &mut [f64],
     w: Option<&[f64]>,
+    h0: Option<&[f64]>,
 ) -> (bool, bool) {
     use std::arch::x86_64::*;
     let n = k.len();
@@ -1605,7 +1610,11 @@ unsafe fn coef_plane_avx2(
         let v = if big == 0 {
             cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
         } else {
-            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), cu.integral4(a)), d);
+            let ha = match h0 {
+                Some(h0) => _mm256_loadu_pd(h0.as_ptr().add(c)),
+                None => cu.integral4(a),
+            };
+            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), ha), d);
             if big == 0b1111 {
                 chord
             } else {
@@ -2024,7 +2033,7 @@ impl Conduction {
             if let Some(om) = relax {
                 self.relax(om);
             }
-            let (bad, same) = self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first);
+            let (bad, same) = self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, !single);
             let mut src = src;
             if first {
                 if bad {
@@ -2035,7 +2044,7 @@ impl Conduction {
                     hist = false;
                     src = Source::Start;
                     self.restart(t, mat);
-                    self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first);
+                    self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, !single);
                 }
             }
             self.z_phase(t, rho, mat, dt, src, first, first && maxit > 1, single, surface);
@@ -2169,7 +2178,7 @@ impl Conduction {
     /// w := Δ₂, and the z-face conductances and heat capacities for the z sweep. With
     /// `check`, returns (a cell is bad, t equals the field the last step returned).
     #[allow(clippy::too_many_arguments)]
-    fn plane_phase(&mut self, t: &[f64], rho: &[f64], mat: &[u16], source: Option<&[f64]>, dt: f64, surface: bool, has_vacuum: bool, src: Source, check: bool) -> (bool, bool) {
+    fn plane_phase(&mut self, t: &[f64], rho: &[f64], mat: &[u16], source: Option<&[f64]>, dt: f64, surface: bool, has_vacuum: bool, src: Source, check: bool, carry_h: bool) -> (bool, bool) {
         let [nx, ny, _] = self.grid.n;
         let pl = nx * ny;
         let dx = self.grid.dx;
@@ -2195,6 +2204,7 @@ impl Conduction {
             info: &self.plane_info,
             iterate,
             check,
+            carry_h,
             domain: self.params.domain,
             sbc: self.params.surface,
             amb: std::array::from_fn(|f| self.params.domain[f].ambient()),

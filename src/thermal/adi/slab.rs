@@ -88,7 +88,7 @@ impl Conduction {
             SlabIterate::Extrapolate(f) => Source::Extrapolate(f),
             SlabIterate::Array => Source::Array,
         };
-        self.plane_phase(t, rho, mat, None, dt, surface, has_vacuum, src, check);
+        self.plane_phase(t, rho, mat, None, dt, surface, has_vacuum, src, check, false);
     }
 
     /// Plane `p`'s results of the last plane pass: (Σ G (T − T_amb) over its boundary faces,
