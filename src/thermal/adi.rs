@@ -2118,8 +2118,16 @@ impl Conduction {
             .for_each(|(info, (m, lm))| *info = classify_plane(m, lm, &lin, &fast));
     }
 
-    /// The next Picard iterate, moved towards the last pass's result: guess += ω (w − guess).
+    /// The next Picard iterate, moved towards the last pass's result: guess += ω (w − guess);
+    /// for ω = 1 the arrays are swapped (guess := w, no pass over memory: the next plane
+    /// pass overwrites w whole). The same bits as the update wherever w ∈ [guess/2,
+    /// 2 guess] (then w − guess is exact, Sterbenz), so for every iterate that does not
+    /// halve or double a temperature.
     fn relax(&mut self, omega: f64) {
+        if omega == 1.0 {
+            std::mem::swap(&mut self.guess, &mut self.w);
+            return;
+        }
         let pl = self.grid.n[0] * self.grid.n[1];
         self.guess.par_chunks_mut(pl).zip(self.w.par_chunks(pl)).for_each(|(g, w)| {
             for c in 0..g.len() {
