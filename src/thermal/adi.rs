@@ -1058,7 +1058,7 @@ fn plane_run_impl<const AVX: bool>(cx: &PassCtx, kk0: usize, w: &mut [f64], gz: 
                 plane_coef(cx, p, &mut kr[slot(p)], &mut gr[slot(p)], &mut rr[rslot(p)], None, AVX);
             }
         }
-        plane_faces(cx, kk, &kr[slot(kk)], &gr[slot(kk)], &mut fl);
+        plane_faces(cx, kk, &kr[slot(kk)], iterate_plane(cx, kk, &gr[slot(kk)]), &mut fl);
         let kpb = if kk > 0 { Some(&kr[slot(kk - 1)]) } else { None };
         let kpa = if kk + 1 < nz { Some(&kr[slot(kk + 1)]) } else { None };
         let (done, rest) = gz.split_at_mut(q * pl);
@@ -1076,7 +1076,25 @@ fn plane_run_impl<const AVX: bool>(cx: &PassCtx, kk0: usize, w: &mut [f64], gz: 
     (s.kr, s.gr, s.rr, s.fl) = (kr, gr, rr, fl);
 }
 
-/// The coefficients of plane `p` at the pass's iterate: the iterate into `g`, k at
+/// The iterate of plane `p`: read in place (Tⁿ on a first pass without history, else the
+/// solver's iterate array), or `g` where the pass extrapolates it ([`plane_coef`] wrote it).
+fn iterate_plane<'b>(cx: &PassCtx<'b>, p: usize, g: &'b [f64]) -> &'b [f64] {
+    let pl = cx.n[0] * cx.n[1];
+    match cx.iterate {
+        Iterate::Start => &cx.t[p * pl..(p + 1) * pl],
+        Iterate::Array(a) => &a[p * pl..(p + 1) * pl],
+        Iterate::Extrapolate { .. } => &g[..pl],
+    }
+}
+
+/// The iterate of one plane for [`coef_plane_avx2`]: extrapolated from Tⁿ⁻¹ `tp` and the
+/// step ratio `f` into `g`, or read.
+enum PlaneIter<'b> {
+    Ext { tp: &'b [f64], f: f64, g: &'b mut [f64] },
+    Read(&'b [f64]),
+}
+
+/// The coefficients of plane `p` at the pass's iterate: the extrapolated iterate into `g`, k at
 /// T* = Tⁿ + θ (T⁽ᵐ⁾ − Tⁿ) into `k`. For a plane of this task (`own`: its heat-capacity
 /// slice, and its part of the work array, which still holds the field the last step
 /// returned) also the chord heat capacity per volume ρ (H(T⁽ᵐ⁾) − H(Tⁿ)) / (T⁽ᵐ⁾ − Tⁿ)
@@ -1096,30 +1114,33 @@ fn plane_coef(cx: &PassCtx, p: usize, k: &mut [f64], g: &mut [f64], rs: &mut [f6
     // a plane of this task with uniform tables, on AVX2: the iterate, the coefficients
     // and the input check in one loop (`coef_plane_avx2`)
     let fused = cfg!(target_arch = "x86_64") && avx2 && fast.is_some() && own.is_some();
-    match cx.iterate {
-        Iterate::Start => g.copy_from_slice(t),
-        Iterate::Extrapolate { .. } if fused => {}
-        Iterate::Extrapolate { t_prev, f } => extrapolate_plane(t, &t_prev[o..o + pl], f, g, avx2),
-        Iterate::Array(a) => g.copy_from_slice(&a[o..o + pl]),
+    #[cfg(target_arch = "x86_64")]
+    let own = match (fast, own) {
+        (Some((pr, ku, cu)), Some((cap, w))) if fused => {
+        let it = match cx.iterate {
+            Iterate::Extrapolate { t_prev, f } => PlaneIter::Ext { tp: &t_prev[o..o + pl], f, g },
+            _ => PlaneIter::Read(iterate_plane(cx, p, g)),
+        };
+        // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
+        (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, it, r, k, cap, if cx.check { Some(w) } else { None }, if cx.carry_h { Some(h) } else { None }) };
+        if cx.surface {
+            let g = iterate_plane(cx, p, g);
+            for c in 0..pl {
+                let tm = t[c] + theta * (g[c] - t[c]);
+                rs[c] = cx.sbc.resistance(tm, pr.eps.at(tm));
+            }
+        }
+        return (bad, same);
+        }
+        (_, own) => own,
+    };
+    if let Iterate::Extrapolate { t_prev, f } = cx.iterate {
+        extrapolate_plane(t, &t_prev[o..o + pl], f, g, avx2);
     }
+    let g = iterate_plane(cx, p, g);
     if let Some((pr, ku, cu)) = fast {
         match own {
             None => k_uniform(&ku, theta, t, g, k, avx2),
-            #[cfg(target_arch = "x86_64")]
-            Some((cap, w)) if fused => {
-                let ext = match cx.iterate {
-                    Iterate::Extrapolate { t_prev, f } => Some((&t_prev[o..o + pl], f)),
-                    _ => None,
-                };
-                // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
-                (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, ext, g, r, k, cap, if cx.check { Some(w) } else { None }, if cx.carry_h { Some(h) } else { None }) };
-                if cx.surface {
-                    for c in 0..pl {
-                        let tm = t[c] + theta * (g[c] - t[c]);
-                        rs[c] = cx.sbc.resistance(tm, pr.eps.at(tm));
-                    }
-                }
-            }
             Some((cap, w)) => {
                 coef_uniform(&ku, &cu, theta, t, g, r, k, cap, avx2);
                 if cx.surface {
@@ -1284,16 +1305,18 @@ impl Finish for ZFinish<'_> {
                 }
             } else {
                 let t0 = sl(cx.t.0.add(c0), m);
-                match cx.source {
-                    Source::Start => gl.copy_from_slice(t0),
+                // the iterate: read in place, or extrapolated into the lane buffer
+                let gl: &[f64] = match cx.source {
+                    Source::Start => t0,
                     Source::Extrapolate(f) => {
                         let tp = sl(cx.t_old.0.add(c0), m);
                         for l in 0..m {
                             gl[l] = extrapolate(t0[l], tp[l], f);
                         }
+                        gl
                     }
-                    Source::Array => gl.copy_from_slice(sl(cx.guess.0.add(c0), m)),
-                }
+                    Source::Array => sl(cx.guess.0.add(c0), m),
+                };
                 #[cfg(target_arch = "x86_64")]
                 if self.avx2 {
                     finish_row_avx2(t0, gl, xp, x, chg);
@@ -1557,8 +1580,8 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
 }
 
-/// [`extrapolate_plane`] (with `ext`: T⁽ᵐ⁾ from Tⁿ⁻¹ and the step ratio; without, `g`
-/// already holds the iterate), [`coef_uniform`] and, with `w`, [`check_plane`] of one
+/// [`extrapolate_plane`] (with [`PlaneIter::Ext`]; [`PlaneIter::Read`]: the iterate is
+/// read), [`coef_uniform`] and, with `w`, [`check_plane`] of one
 /// plane in one loop, four cells at a time: the same operations per cell as the three
 /// kernels, so the same bits, with one pass over the plane instead of three. Returns
 /// (a cell is bad, Tⁿ equals `w`) as [`check_plane`] ((false, true) without `w`). With `h0`,
@@ -1571,8 +1594,7 @@ unsafe fn coef_plane_avx2(
     cu: &Uniform,
     theta: f64,
     t0: &[f64],
-    ext: Option<(&[f64], f64)>,
-    g: &mut [f64],
+    mut it: PlaneIter,
     r: &[f64],
     k: &mut [f64],
     cap: &mut [f64],
@@ -1581,24 +1603,24 @@ unsafe fn coef_plane_avx2(
 ) -> (bool, bool) {
     use std::arch::x86_64::*;
     let n = k.len();
-    let (t0, g, r, cap) = (&t0[..n], &mut g[..n], &r[..n], &mut cap[..n]);
+    let (t0, r, cap) = (&t0[..n], &r[..n], &mut cap[..n]);
     let n4 = n - n % 4;
     let th = _mm256_set1_pd(theta);
     let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
     let (zero, inf) = (_mm256_setzero_pd(), _mm256_set1_pd(f64::INFINITY));
     let (mut ok, mut eq) = (0b1111, 0b1111);
-    let fv = _mm256_set1_pd(ext.map_or(0.0, |e| e.1));
+    let fv = _mm256_set1_pd(if let PlaneIter::Ext { f, .. } = it { f } else { 0.0 });
     for c in (0..n4).step_by(4) {
         let a = _mm256_loadu_pd(t0.as_ptr().add(c));
-        let b = match ext {
+        let b = match &mut it {
             // extrapolate(): x = t + f (t − t_prev), at least t/2; max_pd(x, h) = x > h ? x : h
-            Some((tp, _)) => {
+            PlaneIter::Ext { tp, g, .. } => {
                 let x = _mm256_add_pd(a, _mm256_mul_pd(fv, _mm256_sub_pd(a, _mm256_loadu_pd(tp.as_ptr().add(c)))));
                 let b = _mm256_max_pd(x, _mm256_mul_pd(half, a));
                 _mm256_storeu_pd(g.as_mut_ptr().add(c), b);
                 b
             }
-            None => _mm256_loadu_pd(g.as_ptr().add(c)),
+            PlaneIter::Read(g) => _mm256_loadu_pd(g.as_ptr().add(c)),
         };
         let d = _mm256_sub_pd(b, a);
         _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
@@ -1632,10 +1654,14 @@ unsafe fn coef_plane_avx2(
             eq &= _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(a, _mm256_loadu_pd(w.as_ptr().add(c))));
         }
     }
-    if let Some((tp, f)) = ext {
-        extrapolate_plane_impl(&t0[n4..], &tp[n4..n], f, &mut g[n4..]);
-    }
-    coef_uniform_impl(ku, cu, theta, &t0[n4..], &g[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
+    let g: &[f64] = match it {
+        PlaneIter::Ext { tp, f, g } => {
+            extrapolate_plane_impl(&t0[n4..], &tp[n4..n], f, &mut g[n4..n]);
+            g
+        }
+        PlaneIter::Read(g) => g,
+    };
+    coef_uniform_impl(ku, cu, theta, &t0[n4..], &g[n4..n], &r[n4..], &mut k[n4..], &mut cap[n4..]);
     let (mut bad, mut same) = (ok != 0b1111, eq == 0b1111);
     if let Some(w) = w {
         let (b, s) = check_plane_impl(&t0[n4..], &r[n4..], &w[n4..n]);
@@ -2142,17 +2168,17 @@ impl Conduction {
         let pl = self.grid.n[0] * self.grid.n[1];
         let props = &self.props;
         let avx2 = self.avx2;
+        let info = &self.plane_info;
         let parts: Vec<(f64, f64, f64)> = t
             .par_chunks_mut(pl)
             .zip(self.w.par_chunks(pl))
             .zip(mat.par_chunks(pl).zip(rho.par_chunks(pl)))
             .zip(self.h_old.par_chunks_mut(pl))
-            .map(|(((t, w), (m, r)), h)| {
+            .enumerate()
+            .map(|(p, (((t, w), (m, r)), h))| {
                 let (mut lo, mut hi, mut dh) = (f64::INFINITY, 0.0f64, 0.0);
-                let cu = match m.first() {
-                    Some(&m0) if m0 != VACUUM && m.iter().all(|&q| q == m0) => props[m0 as usize].cp.uniform(),
-                    _ => None,
-                };
+                // the plane's one material (classified this step, from the same `mat`)
+                let cu = info[p].one.and_then(|m0| props[m0 as usize].cp.uniform());
                 if let Some(cu) = cu {
                     return accept_uniform(&cu, w, r, h, t, avx2);
                 }
