@@ -38,7 +38,8 @@
 //! time error, and the time error falls at second order (1.97, 2.01).
 //!
 //! One Picard pass is two passes over memory (a light scan of the materials per plane
-//! comes first in a step): (1) per run of 8 z planes, in parallel, per plane: the iterate,
+//! comes first in a step): (1) per run of 8 z planes, in parallel, per plane: the iterate
+//! (read in place, or extrapolated into a plane buffer on a step's first pass),
 //! k, C and the surface resistance (k of three consecutive planes kept in a rolling
 //! window, so the coefficients need no pass of their own; on a step's first pass also the
 //! input check), the face conductances (harmonic means; the z faces kept for the z sweep),
@@ -49,9 +50,13 @@
 //! rows, in parallel: the z sweep, the new iterate Tⁿ + Δ₃ and its change, and when the
 //! step has a single pass (linear problems, or `max_iterations` = 1) its acceptance
 //! (T and ∫Cp dT stored, the heat-content change summed) in the same loop; Picard steps
-//! accept in a third pass once converged. Tables with uniform knots are looked up with
-//! one 32-byte record (t, v, slope, ∫) per knot, one load per vector lane; on planes of
-//! one such material ∫Cp dT at Tⁿ is evaluated where needed, not carried in memory. Every
+//! accept in a third pass once converged. Between Picard passes the next iterate is the
+//! last pass's field (ω = 1: the arrays are swapped, no pass over memory) or relaxed
+//! towards it (a pass). Tables with uniform knots are looked up with one 32-byte record
+//! (t, v, slope, ∫) per knot, one load per vector lane; ∫Cp dT at Tⁿ is carried per cell
+//! (h_old, written by the acceptance) and read by the chord heat capacity, which so
+//! costs two table lookups per cell and pass (k at T*, ∫Cp dT at the iterate), and the
+//! acceptance one (∫Cp dT at the new field). Every
 //! sweep solves its lines with the Thomas algorithm interleaved (the lines of one position
 //! contiguous, so the recurrence runs over vector lanes; AVX2 when the CPU has it, without
 //! fused multiply-add, so the bits are those of the baseline build). Grids under 2¹⁵
@@ -699,8 +704,7 @@ fn extrapolate(t: f64, t_prev: f64, f: f64) -> f64 {
 struct PlaneInfo {
     /// The one material of every cell of the plane (none: mixed or with vacuum).
     one: Option<u16>,
-    /// `one`, with uniform k and Cp tables: the branch-free kernels, and ∫Cp dT at Tⁿ
-    /// evaluated where needed instead of carried in `h_old`.
+    /// `one`, with uniform k and Cp tables: the branch-free kernels.
     fast: bool,
     /// Vacuum present, a non-linear material present, a material index out of range,
     /// materials unchanged since the last step.
@@ -731,8 +735,9 @@ struct PassCtx<'a> {
     iterate: Iterate<'a>,
     /// Check the input cells (a step's first pass).
     check: bool,
-    /// `h` holds ∫Cp dT at Tⁿ on every plane (Picard steps: carried by [`Conduction::accept`]),
-    /// so the chord reads it instead of evaluating the table at Tⁿ (the same bits).
+    /// `h` holds ∫Cp dT at Tⁿ on every plane (the serial solver carries it from the last
+    /// step's acceptance or [`Conduction::restart`]), so the chord reads it instead of
+    /// evaluating the table at Tⁿ (the same bits); the slab solver does not.
     carry_h: bool,
     domain: [BoundaryCondition; 6],
     sbc: BoundaryCondition,
@@ -1336,8 +1341,7 @@ impl Finish for ZFinish<'_> {
                 let (r, hh, tt) = (&rho[c0..c0 + m], slm(h.0.add(c0), m), slm(cx.t.0.add(c0), m));
                 let (dh, lo, hi) = (&mut self.dh[..m], &mut self.lo[..m], &mut self.hi[..m]);
                 match info[p].one.and_then(|m0| props[m0 as usize].cp.uniform()) {
-                    Some(cu) if info[p].fast => accept_lanes::<false>(&cu, x, r, hh, tt, dh, lo, hi, self.avx2),
-                    Some(cu) => accept_lanes::<true>(&cu, x, r, hh, tt, dh, lo, hi, self.avx2),
+                    Some(cu) => accept_lanes(&cu, x, r, hh, tt, dh, lo, hi, self.avx2),
                     None => {
                         for l in 0..m {
                             let mm = mat[c0 + l];
@@ -1360,12 +1364,11 @@ impl Finish for ZFinish<'_> {
 }
 
 /// Accept the new field `x` of lanes of one material with uniform Cp table: t := x and
-/// per lane ρ ΔH, min and max added to `dh`, `lo`, `hi`. With `CARRY` H(Tⁿ) is read
-/// from `h` and h := ∫Cp dT at x; without, H(Tⁿ) is evaluated from t (planes with
-/// [`PlaneInfo::fast`], which do not carry `h_old`).
+/// per lane ρ ΔH, min and max added to `dh`, `lo`, `hi`; H(Tⁿ) is read from `h` and
+/// h := ∫Cp dT at x.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn accept_lanes_impl<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
+fn accept_lanes_impl(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
     let m = x.len();
     let (r, t, dh, lo, hi) = (&r[..m], &mut t[..m], &mut dh[..m], &mut lo[..m], &mut hi[..m]);
     for l in 0..m {
@@ -1373,12 +1376,8 @@ fn accept_lanes_impl<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64], h: &
         lo[l] = if xv < lo[l] { xv } else { lo[l] };
         hi[l] = if xv > hi[l] { xv } else { hi[l] };
         let hn = cu.integral(xv);
-        if CARRY {
-            dh[l] += r[l] * (hn - h[l]);
-            h[l] = hn;
-        } else {
-            dh[l] += r[l] * (hn - cu.integral(t[l]));
-        }
+        dh[l] += r[l] * (hn - h[l]);
+        h[l] = hn;
         t[l] = xv;
     }
 }
@@ -1386,21 +1385,21 @@ fn accept_lanes_impl<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64], h: &
 /// [`accept_lanes_impl`]; with AVX2 (when `avx2`) four lanes at a time (same bits).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn accept_lanes<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64], avx2: bool) {
+fn accept_lanes(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64], avx2: bool) {
     #[cfg(target_arch = "x86_64")]
     if avx2 {
         // SAFETY: the CPU has AVX2 (checked by the caller)
-        unsafe { accept_lanes_avx2::<CARRY>(cu, x, r, h, t, dh, lo, hi) };
+        unsafe { accept_lanes_avx2(cu, x, r, h, t, dh, lo, hi) };
         return;
     }
     let _ = avx2;
-    accept_lanes_impl::<CARRY>(cu, x, r, h, t, dh, lo, hi)
+    accept_lanes_impl(cu, x, r, h, t, dh, lo, hi)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn accept_lanes_avx2<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
+unsafe fn accept_lanes_avx2(cu: &Uniform, x: &[f64], r: &[f64], h: &mut [f64], t: &mut [f64], dh: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
     use std::arch::x86_64::*;
     let m = x.len();
     let (r, t, dh, lo, hi) = (&r[..m], &mut t[..m], &mut dh[..m], &mut lo[..m], &mut hi[..m]);
@@ -1411,16 +1410,13 @@ unsafe fn accept_lanes_avx2<const CARRY: bool>(cu: &Uniform, x: &[f64], r: &[f64
         _mm256_storeu_pd(lo.as_mut_ptr().add(l), _mm256_min_pd(xv, _mm256_loadu_pd(lo.as_ptr().add(l))));
         _mm256_storeu_pd(hi.as_mut_ptr().add(l), _mm256_max_pd(xv, _mm256_loadu_pd(hi.as_ptr().add(l))));
         let hn = cu.integral4(xv);
-        let h0 = if CARRY { _mm256_loadu_pd(h.as_ptr().add(l)) } else { cu.integral4(_mm256_loadu_pd(t.as_ptr().add(l))) };
+        let h0 = _mm256_loadu_pd(h.as_ptr().add(l));
         let d = _mm256_mul_pd(_mm256_loadu_pd(r.as_ptr().add(l)), _mm256_sub_pd(hn, h0));
         _mm256_storeu_pd(dh.as_mut_ptr().add(l), _mm256_add_pd(_mm256_loadu_pd(dh.as_ptr().add(l)), d));
-        if CARRY {
-            _mm256_storeu_pd(h.as_mut_ptr().add(l), hn);
-        }
+        _mm256_storeu_pd(h.as_mut_ptr().add(l), hn);
         _mm256_storeu_pd(t.as_mut_ptr().add(l), xv);
     }
-    let h = if CARRY { &mut h[m4..] } else { h };
-    accept_lanes_impl::<CARRY>(cu, &x[m4..], &r[m4..], h, &mut t[m4..], &mut dh[m4..], &mut lo[m4..], &mut hi[m4..]);
+    accept_lanes_impl(cu, &x[m4..], &r[m4..], &mut h[m4..], &mut t[m4..], &mut dh[m4..], &mut lo[m4..], &mut hi[m4..]);
 }
 
 /// Per-row-run results of the z sweep: Σ B Δ₃, max |new − iterate|, and with acceptance
@@ -1508,9 +1504,9 @@ unsafe fn z_row(cx: &ZCtx, j: usize, nr: usize, avx2: bool) -> ZSums {
 
 /// k at T* = Tⁿ + θ (T⁽ᵐ⁾ − Tⁿ) and the chord heat capacity per volume
 /// ρ (H(T⁽ᵐ⁾) − H(Tⁿ)) / (T⁽ᵐ⁾ − Tⁿ) (ρ Cp at the midpoint when the change is tiny) of cells of
-/// one material with uniform tables. H(Tⁿ) is evaluated here, not read from memory (one
-/// table lookup costs less than streaming the array). Branch-free main loop, the tiny
-/// changes fixed after it.
+/// one material with uniform tables. H(Tⁿ) is evaluated here (the bits of the carried
+/// h_old, which [`coef_plane_avx2`] reads instead: on the 2026-12-22 host reading it was
+/// faster than the lookup). Branch-free main loop, the tiny changes fixed after it.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn coef_uniform_impl(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], t1: &[f64], r: &[f64], k: &mut [f64], cap: &mut [f64]) {
@@ -2059,7 +2055,7 @@ impl Conduction {
             if let Some(om) = relax {
                 self.relax(om);
             }
-            let (bad, same) = self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, !single);
+            let (bad, same) = self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, true);
             let mut src = src;
             if first {
                 if bad {
@@ -2070,7 +2066,7 @@ impl Conduction {
                     hist = false;
                     src = Source::Start;
                     self.restart(t, mat);
-                    self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, !single);
+                    self.plane_phase(t, rho, mat, source, dt, surface, has_vacuum, src, first, true);
                 }
             }
             self.z_phase(t, rho, mat, dt, src, first, first && maxit > 1, single, surface);
