@@ -1094,6 +1094,7 @@ fn iterate_plane<'b>(cx: &PassCtx<'b>, p: usize, g: &'b [f64]) -> &'b [f64] {
 
 /// The iterate of one plane for [`coef_plane_avx2`]: extrapolated from Tⁿ⁻¹ `tp` and the
 /// step ratio `f` into `g`, or read.
+#[cfg(target_arch = "x86_64")]
 enum PlaneIter<'b> {
     Ext { tp: &'b [f64], f: f64, g: &'b mut [f64] },
     Read(&'b [f64]),
@@ -1122,20 +1123,20 @@ fn plane_coef(cx: &PassCtx, p: usize, k: &mut [f64], g: &mut [f64], rs: &mut [f6
     #[cfg(target_arch = "x86_64")]
     let own = match (fast, own) {
         (Some((pr, ku, cu)), Some((cap, w))) if fused => {
-        let it = match cx.iterate {
-            Iterate::Extrapolate { t_prev, f } => PlaneIter::Ext { tp: &t_prev[o..o + pl], f, g },
-            _ => PlaneIter::Read(iterate_plane(cx, p, g)),
-        };
-        // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
-        (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, it, r, k, cap, if cx.check { Some(w) } else { None }, if cx.carry_h { Some(h) } else { None }) };
-        if cx.surface {
-            let g = iterate_plane(cx, p, g);
-            for c in 0..pl {
-                let tm = t[c] + theta * (g[c] - t[c]);
-                rs[c] = cx.sbc.resistance(tm, pr.eps.at(tm));
+            let it = match cx.iterate {
+                Iterate::Extrapolate { t_prev, f } => PlaneIter::Ext { tp: &t_prev[o..o + pl], f, g },
+                _ => PlaneIter::Read(iterate_plane(cx, p, g)),
+            };
+            // SAFETY: the CPU has AVX2 (`avx2`, checked by the caller)
+            (bad, same) = unsafe { coef_plane_avx2(&ku, &cu, theta, t, it, r, k, cap, if cx.check { Some(w) } else { None }, if cx.carry_h { Some(h) } else { None }) };
+            if cx.surface {
+                let g = iterate_plane(cx, p, g);
+                for c in 0..pl {
+                    let tm = t[c] + theta * (g[c] - t[c]);
+                    rs[c] = cx.sbc.resistance(tm, pr.eps.at(tm));
+                }
             }
-        }
-        return (bad, same);
+            return (bad, same);
         }
         (_, own) => own,
     };
