@@ -216,9 +216,13 @@ fn uniformly_heated_free_body_relaxes_stress_free() {
 
 /// The box with its faces 0.2–0.8 of a cell off the cell faces. FAILS (README, Known
 /// limitations): 1.14e-2 p0 von Mises and 1.64e-3 p0 mean stress in 874 steps (main at
-/// 0962d9e), largest at the edges of two partial-cell layers; what is left sits in
-/// near-null modes the damped relaxation does not resolve (the coarse-space correction
-/// tried on branch `relax` gave 1.98e-2 p0); ignored until the relaxation resolves them.
+/// 0962d9e and 05f95ca), largest at the edges of two partial-cell layers; what is left
+/// sits in near-null modes the damped relaxation does not resolve (the coarse-space
+/// correction tried on branch `relax` gave 1.98e-2 p0); ignored until the relaxation
+/// resolves them. The figure moved from 8.55e-3 / 1.98e-3 p0 in 2848 steps with 88ea53c
+/// (the Christensen-limited expansion viscosity, Q_e 0.25 → 1.0): the stop rule catches
+/// the slow modes at another point of a different damping path; at tolerance 1e-12 both
+/// reach the 20,000-step cap at 5.1e-3 / 5.0e-3 p0.
 #[test]
 #[ignore]
 fn misaligned_heated_free_body_relaxes_stress_free() {
