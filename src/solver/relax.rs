@@ -7,7 +7,14 @@
 //! particles carry no tension. The damage kinetics (a rate in real time) is frozen: the
 //! relaxation's pseudo-time transient is not a physical history (`Stage::set_pseudo_time`).
 //! The kinetic energy taken by the damping leaves the system (it is returned for the
-//! energy balance); the internal energy, and so the thermal strain, is untouched.
+//! energy balance); the internal energy, and so the thermal strain, is untouched by it.
+//! The artificial viscosity (compression q, and for solids the limited expansion
+//! viscosity) acts as in the dynamic phase: zero at rest, it leaves the equilibrium
+//! alone but adds damping and heats by its work (misaligned heated box of the README:
+//! the cell temperatures spread by 7e-5 K after a 20 K heating, 5e-5 K with no
+//! viscosity); it changes the path, and so where the stop rule ends while slow modes
+//! are left (README, Known limitations: 8.55e-3 p0 before the limited Q_e 1.0, 1.14e-2
+//! with it).
 //!
 //! Nodal dynamic relaxation: the momentum lives on the grid nodes, as in a finite-element
 //! dynamic relaxation with the lumped (kinematic) node masses as the fictitious masses
