@@ -222,7 +222,7 @@ fn uniformly_heated_free_body_relaxes_stress_free() {
 /// resolves them. The figure moved from 8.55e-3 / 1.98e-3 p0 in 2848 steps with 88ea53c
 /// (the Christensen-limited expansion viscosity, Q_e 0.25 → 1.0): the stop rule catches
 /// the slow modes at another point of a different damping path; at tolerance 1e-12 both
-/// reach the 20,000-step cap at 5.1e-3 / 5.0e-3 p0.
+/// reach the 20,000-step cap, at 5.1e-3 p0 (05f95ca) and 5.0e-3 p0 (a38c18d, its parent).
 #[test]
 #[ignore]
 fn misaligned_heated_free_body_relaxes_stress_free() {
