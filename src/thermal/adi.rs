@@ -1549,32 +1549,48 @@ unsafe fn coef_uniform_avx2(ku: &Uniform, cu: &Uniform, theta: f64, t0: &[f64], 
     let (t0, t1, r, cap) = (&t0[..n], &t1[..n], &r[..n], &mut cap[..n]);
     let n4 = n - n % 4;
     let th = _mm256_set1_pd(theta);
-    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
     for c in (0..n4).step_by(4) {
         let a = _mm256_loadu_pd(t0.as_ptr().add(c));
         let b = _mm256_loadu_pd(t1.as_ptr().add(c));
-        let d = _mm256_sub_pd(b, a);
-        _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
-        // the chord where the change is not tiny, ρ Cp at the midpoint where it is
-        // (|d| ≤ 1e-9 (1 + |t0|), or NaN), as the scalar test; a run of cells that do not
-        // change (a cold region) takes one lookup instead of two and the division
-        let abs = |v| _mm256_andnot_pd(sign, v);
-        let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
-        let big = _mm256_movemask_pd(bigm);
-        let rr = _mm256_loadu_pd(r.as_ptr().add(c));
-        let v = if big == 0 {
-            cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
-        } else {
-            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), cu.integral4(a)), d);
-            if big == 0b1111 {
-                chord
-            } else {
-                _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
-            }
-        };
-        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
+        let (kv, v) = coef4(ku, cu, th, a, b, None, _mm256_loadu_pd(r.as_ptr().add(c)));
+        _mm256_storeu_pd(k.as_mut_ptr().add(c), kv);
+        _mm256_storeu_pd(cap.as_mut_ptr().add(c), v);
     }
     coef_uniform_impl(ku, cu, theta, &t0[n4..], &t1[n4..], &r[n4..], &mut k[n4..], &mut cap[n4..]);
+}
+
+/// Four cells of [`coef_uniform_impl`] (shared by the two AVX2 kernels, same operations,
+/// same bits): k at T* = a + θ (b − a), and ρ times the heat capacity — the chord
+/// (∫Cp dT at b − at a)/(b − a) where the change is not tiny, ρ Cp at the midpoint where it
+/// is (|b − a| ≤ 1e-9 (1 + |a|), or NaN), as the scalar test; a run of cells that do not
+/// change (a cold region) takes one lookup instead of two and the division. ∫Cp dT at a is
+/// read from `ha` (four lanes) when given, else evaluated.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn coef4(ku: &Uniform, cu: &Uniform, th: std::arch::x86_64::__m256d, a: std::arch::x86_64::__m256d, b: std::arch::x86_64::__m256d, ha: Option<*const f64>, rr: std::arch::x86_64::__m256d) -> (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d) {
+    use std::arch::x86_64::*;
+    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
+    let d = _mm256_sub_pd(b, a);
+    let kv = ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d)));
+    let abs = |v| _mm256_andnot_pd(sign, v);
+    let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
+    let big = _mm256_movemask_pd(bigm);
+    let v = if big == 0 {
+        cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
+    } else {
+        let ha = match ha {
+            Some(p) => _mm256_loadu_pd(p),
+            None => cu.integral4(a),
+        };
+        let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), ha), d);
+        if big == 0b1111 {
+            chord
+        } else {
+            _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
+        }
+    };
+    (kv, _mm256_mul_pd(rr, v))
 }
 
 /// [`extrapolate_plane`] (with [`PlaneIter::Ext`]; [`PlaneIter::Read`]: the iterate is
@@ -1603,7 +1619,7 @@ unsafe fn coef_plane_avx2(
     let (t0, r, cap) = (&t0[..n], &r[..n], &mut cap[..n]);
     let n4 = n - n % 4;
     let th = _mm256_set1_pd(theta);
-    let (half, lim0, one, sign) = (_mm256_set1_pd(0.5), _mm256_set1_pd(1e-9), _mm256_set1_pd(1.0), _mm256_set1_pd(-0.0));
+    let half = _mm256_set1_pd(0.5);
     let (zero, inf) = (_mm256_setzero_pd(), _mm256_set1_pd(f64::INFINITY));
     let (mut ok, mut eq) = (0b1111, 0b1111);
     let fv = _mm256_set1_pd(if let PlaneIter::Ext { f, .. } = it { f } else { 0.0 });
@@ -1619,28 +1635,10 @@ unsafe fn coef_plane_avx2(
             }
             PlaneIter::Read(g) => _mm256_loadu_pd(g.as_ptr().add(c)),
         };
-        let d = _mm256_sub_pd(b, a);
-        _mm256_storeu_pd(k.as_mut_ptr().add(c), ku.at4(_mm256_add_pd(a, _mm256_mul_pd(th, d))));
-        // as coef_uniform_avx2
-        let abs = |v| _mm256_andnot_pd(sign, v);
-        let bigm = _mm256_cmp_pd::<_CMP_GT_OQ>(abs(d), _mm256_mul_pd(lim0, _mm256_add_pd(one, abs(a))));
-        let big = _mm256_movemask_pd(bigm);
         let rr = _mm256_loadu_pd(r.as_ptr().add(c));
-        let v = if big == 0 {
-            cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d)))
-        } else {
-            let ha = match h0 {
-                Some(h0) => _mm256_loadu_pd(h0.as_ptr().add(c)),
-                None => cu.integral4(a),
-            };
-            let chord = _mm256_div_pd(_mm256_sub_pd(cu.integral4(b), ha), d);
-            if big == 0b1111 {
-                chord
-            } else {
-                _mm256_blendv_pd(cu.at4(_mm256_add_pd(a, _mm256_mul_pd(half, d))), chord, bigm)
-            }
-        };
-        _mm256_storeu_pd(cap.as_mut_ptr().add(c), _mm256_mul_pd(rr, v));
+        let (kv, v) = coef4(ku, cu, th, a, b, h0.map(|h0| h0.as_ptr().add(c)), rr);
+        _mm256_storeu_pd(k.as_mut_ptr().add(c), kv);
+        _mm256_storeu_pd(cap.as_mut_ptr().add(c), v);
         if let Some(w) = w {
             // check_plane_impl: 0 < ρ < ∞ and 0 < T < ∞ (ordered compares: NaN fails), T = w
             let good = _mm256_and_pd(
