@@ -31,9 +31,9 @@
 //! One thread per rank (no rayon inside a box).
 
 use super::block::Blocks;
-use super::conduction::{first_error, fold_ranks, nan_max, Fold};
+use super::conduction::{cell_error, counted_any, counted_reduce, nan_max, Fold, GatherCount};
 use super::sweep::{Batch, LANE_SUMMARY};
-use super::{any, Comm};
+use super::Comm;
 use crate::grid::Grid;
 use crate::material::{Material, Prop};
 use crate::thermal::adi::slab::{slab_extrapolate, slab_surface_g};
@@ -52,6 +52,13 @@ pub struct BlockTraffic {
     pub gather_bytes: usize,
     pub collectives: usize,
     pub passes: usize,
+}
+
+impl GatherCount for BlockTraffic {
+    fn gathered(&mut self, bytes: usize) {
+        self.gather_bytes += bytes;
+        self.collectives += 1;
+    }
 }
 
 /// The conduction of one rank's box.
@@ -784,32 +791,19 @@ impl BlockConduction {
         }
     }
 
-    /// Flags or-ed over the ranks.
+    /// Flags or-ed over the ranks ([`counted_any`]).
     fn any<const N: usize>(&mut self, comm: &dyn Comm, f: [bool; N]) -> [bool; N] {
-        if self.ranks > 1 {
-            self.traffic.gather_bytes += 8 * N;
-            self.traffic.collectives += 1;
-        }
-        any(comm, f)
+        counted_any(&mut self.traffic, self.ranks, comm, f)
     }
 
-    /// Values combined over the ranks in rank order (one all-gather).
+    /// Values combined over the ranks in rank order ([`counted_reduce`]).
     fn reduce<const N: usize>(&mut self, comm: &dyn Comm, v: [f64; N], how: [Fold; N]) -> [f64; N] {
-        if self.ranks == 1 {
-            return v;
-        }
-        self.traffic.gather_bytes += 8 * N;
-        self.traffic.collectives += 1;
-        fold_ranks(comm, v, how)
+        counted_reduce(&mut self.traffic, self.ranks, comm, v, how)
     }
 
-    /// The serial input check's message for the first bad cell, in rank order.
+    /// [`cell_error`] with this box's first cell (counted in the box).
     fn cell_error(&mut self, comm: &dyn Comm, t: &[f64], rho: &[f64], mat: &[u16], nmat: usize) -> String {
-        let mine = match check_cells(t.len(), t, rho, mat, nmat) {
-            Err(e) => format!("{e} (cell counted in the box from cell {:?} of the grid)", self.lo),
-            Ok(()) => String::new(),
-        };
-        first_error(comm, self.ranks, mine)
+        cell_error(comm, self.ranks, t, rho, mat, nmat, &format!("cell {:?}", self.lo))
     }
 }
 
@@ -817,7 +811,7 @@ impl BlockConduction {
 mod tests {
     use super::*;
     use crate::material::library;
-    use crate::parallel::conduction::tests::{Hub, ThreadComm};
+    use crate::parallel::conduction::tests::{on_ranks, steps_one, Hub, ThreadComm};
     use crate::thermal::adi::{BoundaryCondition as Bc, Conduction};
     use crate::thermal::tridiag;
 
@@ -853,39 +847,19 @@ mod tests {
     #[allow(clippy::type_complexity)]
     fn run_blocks(dims: [usize; 3], g: &Grid, p: &ThermalParams, mats: &[Material], t0: &[f64], rho: &[f64], mat: &[u16], dts: &[f64]) -> Vec<(Vec<Vec<f64>>, Vec<StepInfo>, Vec<BlockTraffic>)> {
         let ranks: usize = dims.iter().product();
-        let hub = Hub::new(ranks);
-        std::thread::scope(|sc| {
-            let hs: Vec<_> = (0..ranks)
-                .map(|r| {
-                    let hub = hub.clone();
-                    sc.spawn(move || {
-                        let comm = ThreadComm { hub, rank: r };
-                        let mut s = BlockConduction::new(&comm, g, dims, p.clone()).unwrap();
-                        let mut t = t0.to_vec();
-                        let mut out = (vec![], vec![], vec![]);
-                        for &dt in dts {
-                            out.1.push(s.step_replicated(&comm, &mut t, rho, mat, mats, dt).unwrap());
-                            out.0.push(t.clone());
-                            out.2.push(s.traffic);
-                        }
-                        out
-                    })
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        on_ranks(ranks, |comm| {
+            let mut s = BlockConduction::new(comm, g, dims, p.clone()).unwrap();
+            let mut t = t0.to_vec();
+            let mut out = (vec![], vec![], vec![]);
+            for &dt in dts {
+                out.1.push(s.step_replicated(comm, &mut t, rho, mat, mats, dt).unwrap());
+                out.0.push(t.clone());
+                out.2.push(s.traffic);
+            }
+            out
         })
     }
 
-    fn steps_one(g: &Grid, p: &ThermalParams, mats: &[Material], t0: &[f64], rho: &[f64], mat: &[u16], dts: &[f64]) -> (Vec<Vec<f64>>, Vec<StepInfo>) {
-        let mut c = Conduction::new(g, p.clone()).unwrap();
-        let mut t = t0.to_vec();
-        let mut out = (vec![], vec![]);
-        for &dt in dts {
-            out.1.push(c.step(&mut t, rho, mat, mats, dt).unwrap());
-            out.0.push(t.clone());
-        }
-        out
-    }
 
     /// 2 × 2 × 1, 2 × 1 × 2, 1 × 2 × 2 and 2 × 2 × 2 blocks (and one block, and 3 × 1 × 1)
     /// against the serial solver: after each of 4 steps every rank holds the same field,
@@ -1067,22 +1041,12 @@ mod tests {
         t0[c] = -1.0;
         let p = params(Bc::Insulated);
         let serial = Conduction::new(&g, p.clone()).unwrap().step(&mut t0.clone(), &rho, &mat, &mats, 0.01).unwrap_err();
-        let hub = Hub::new(2);
-        let errs: Vec<String> = std::thread::scope(|sc| {
-            let hs: Vec<_> = (0..2)
-                .map(|r| {
-                    let (hub, g, p, mats, rho, mat, t0) = (hub.clone(), &g, &p, &mats, &rho, &mat, &t0);
-                    sc.spawn(move || {
-                        let comm = ThreadComm { hub, rank: r };
-                        let mut s = BlockConduction::new(&comm, g, [2, 1, 1], p.clone()).unwrap();
-                        let mut t = t0.clone();
-                        let e = s.step_replicated(&comm, &mut t, rho, mat, mats, 0.01).unwrap_err();
-                        assert!(t.iter().zip(t0.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "t unchanged");
-                        e
-                    })
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        let errs: Vec<String> = on_ranks(2, |comm| {
+            let mut s = BlockConduction::new(comm, &g, [2, 1, 1], p.clone()).unwrap();
+            let mut t = t0.clone();
+            let e = s.step_replicated(comm, &mut t, &rho, &mat, &mats, 0.01).unwrap_err();
+            assert!(t.iter().zip(t0.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "t unchanged");
+            e
         });
         assert_eq!(errs[0], serial);
         assert_eq!(errs[1], serial);

@@ -522,33 +522,19 @@ impl SlabConduction {
         parts.iter().fold((f64::INFINITY, 0.0f64, 0.0), |(a, b, c), p| (a.min(p.0), b.max(p.1), c + p.2))
     }
 
-    /// Flags or-ed over the ranks.
+    /// Flags or-ed over the ranks ([`counted_any`]).
     fn any<const N: usize>(&mut self, comm: &dyn Comm, f: [bool; N]) -> [bool; N] {
-        if self.ranks > 1 {
-            self.traffic.gather_bytes += 8 * N;
-            self.traffic.collectives += 1;
-        }
-        any(comm, f)
+        counted_any(&mut self.traffic, self.ranks, comm, f)
     }
 
-    /// Values combined over the ranks in rank order (one all-gather).
+    /// Values combined over the ranks in rank order ([`counted_reduce`]).
     fn reduce<const N: usize>(&mut self, comm: &dyn Comm, v: [f64; N], how: [Fold; N]) -> [f64; N] {
-        if self.ranks == 1 {
-            return v;
-        }
-        self.traffic.gather_bytes += 8 * N;
-        self.traffic.collectives += 1;
-        fold_ranks(comm, v, how)
+        counted_reduce(&mut self.traffic, self.ranks, comm, v, how)
     }
 
-    /// The serial input check's message for the first bad cell, in rank order (every
-    /// rank gets the same text).
+    /// [`cell_error`] with this rank's first z plane.
     fn cell_error(&mut self, comm: &dyn Comm, t: &[f64], rho: &[f64], mat: &[u16], nmat: usize) -> String {
-        let mine = match check_cells(t.len(), t, rho, mat, nmat) {
-            Err(e) => format!("{e} (cell counted from z plane {} of the grid)", self.own.start),
-            Ok(()) => String::new(),
-        };
-        first_error(comm, self.ranks, mine)
+        cell_error(comm, self.ranks, t, rho, mat, nmat, &format!("z plane {}", self.own.start))
     }
 
     /// Send the own edge planes of Tⁿ, ρ and the material to the neighbours and receive
@@ -651,6 +637,49 @@ pub(super) fn fold_ranks<const N: usize>(comm: &dyn Comm, v: [f64; N], how: [Fol
 }
 
 /// The first non-empty message of the ranks in rank order (every rank gets the same text).
+/// The all-gather count of a distributed conduction step's traffic record (the slab and
+/// the block driver each keep one): [`counted_any`] and [`counted_reduce`] add to it.
+pub(super) trait GatherCount {
+    /// One collective in which this rank sends `bytes`.
+    fn gathered(&mut self, bytes: usize);
+}
+
+impl GatherCount for Traffic {
+    fn gathered(&mut self, bytes: usize) {
+        self.gather_bytes += bytes;
+        self.collectives += 1;
+    }
+}
+
+/// Flags or-ed over the ranks, counted in `t` when there is more than one rank.
+pub(super) fn counted_any<const N: usize>(t: &mut impl GatherCount, ranks: usize, comm: &dyn Comm, f: [bool; N]) -> [bool; N] {
+    if ranks > 1 {
+        t.gathered(8 * N);
+    }
+    any(comm, f)
+}
+
+/// Values combined over the ranks in rank order (one all-gather, counted in `t`); on
+/// one rank the values themselves.
+pub(super) fn counted_reduce<const N: usize>(t: &mut impl GatherCount, ranks: usize, comm: &dyn Comm, v: [f64; N], how: [Fold; N]) -> [f64; N] {
+    if ranks == 1 {
+        return v;
+    }
+    t.gathered(8 * N);
+    fold_ranks(comm, v, how)
+}
+
+/// The serial input check's message for the first bad cell, in rank order (every rank
+/// gets the same text); `from` names where this rank's cells start in the grid.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn cell_error(comm: &dyn Comm, ranks: usize, t: &[f64], rho: &[f64], mat: &[u16], nmat: usize, from: &str) -> String {
+    let mine = match check_cells(t.len(), t, rho, mat, nmat) {
+        Err(e) => format!("{e} (cell counted from {from} of the grid)"),
+        Ok(()) => String::new(),
+    };
+    first_error(comm, ranks, mine)
+}
+
 pub(super) fn first_error(comm: &dyn Comm, ranks: usize, mine: String) -> String {
     let all = if ranks > 1 { comm.all_gather_bytes(mine.as_bytes()) } else { vec![mine.into_bytes()] };
     all.iter().map(|b| String::from_utf8_lossy(b).into_owned()).find(|s| !s.is_empty()).unwrap_or_else(|| "thermal: bad input cell".into())
@@ -750,8 +779,23 @@ pub(crate) mod tests {
         (g, mats, t, rho, mat)
     }
 
+    /// `f` run on `ranks` thread ranks of one [`Hub`], each with its communicator; the
+    /// results in rank order.
+    pub(crate) fn on_ranks<R: Send>(ranks: usize, f: impl Fn(&ThreadComm) -> R + Sync) -> Vec<R> {
+        let hub = Hub::new(ranks);
+        std::thread::scope(|sc| {
+            let hs: Vec<_> = (0..ranks)
+                .map(|r| {
+                    let (hub, f) = (hub.clone(), &f);
+                    sc.spawn(move || f(&ThreadComm { hub, rank: r }))
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        })
+    }
+
     /// Steps of `dt` each: the fields after every step and the step infos.
-    fn steps_one(g: &Grid, p: &ThermalParams, mats: &[Material], t0: &[f64], rho: &[f64], mat: &[u16], dts: &[f64]) -> (Vec<Vec<f64>>, Vec<StepInfo>) {
+    pub(crate) fn steps_one(g: &Grid, p: &ThermalParams, mats: &[Material], t0: &[f64], rho: &[f64], mat: &[u16], dts: &[f64]) -> (Vec<Vec<f64>>, Vec<StepInfo>) {
         let mut c = Conduction::new(g, p.clone()).unwrap();
         let mut t = t0.to_vec();
         let mut out = (vec![], vec![]);
@@ -765,26 +809,16 @@ pub(crate) mod tests {
     /// The same steps on `ranks` slab ranks (threads), every rank's replicated field.
     #[allow(clippy::type_complexity)]
     fn steps_slabs(ranks: usize, g: &Grid, p: &ThermalParams, mats: &[Material], t0: &[f64], rho: &[f64], mat: &[u16], dts: &[f64]) -> Vec<(Vec<Vec<f64>>, Vec<StepInfo>, Vec<Traffic>)> {
-        let hub = Hub::new(ranks);
-        std::thread::scope(|sc| {
-            let hs: Vec<_> = (0..ranks)
-                .map(|r| {
-                    let hub = hub.clone();
-                    sc.spawn(move || {
-                        let comm = ThreadComm { hub, rank: r };
-                        let mut s = SlabConduction::new(&comm, g, p.clone()).unwrap();
-                        let mut t = t0.to_vec();
-                        let mut out = (vec![], vec![], vec![]);
-                        for &dt in dts {
-                            out.1.push(s.step_replicated(&comm, &mut t, rho, mat, mats, dt).unwrap());
-                            out.0.push(t.clone());
-                            out.2.push(s.traffic);
-                        }
-                        out
-                    })
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        on_ranks(ranks, |comm| {
+            let mut s = SlabConduction::new(comm, g, p.clone()).unwrap();
+            let mut t = t0.to_vec();
+            let mut out = (vec![], vec![], vec![]);
+            for &dt in dts {
+                out.1.push(s.step_replicated(comm, &mut t, rho, mat, mats, dt).unwrap());
+                out.0.push(t.clone());
+                out.2.push(s.traffic);
+            }
+            out
         })
     }
 
@@ -871,22 +905,12 @@ pub(crate) mod tests {
         let c = g.idx(3, 2, 4);
         t0[c] = -1.0;
         let p = params(Bc::Insulated);
-        let hub = Hub::new(2);
-        let errs: Vec<String> = std::thread::scope(|sc| {
-            let hs: Vec<_> = (0..2)
-                .map(|r| {
-                    let (hub, g, p, mats, rho, mat, t0) = (hub.clone(), &g, &p, &mats, &rho, &mat, &t0);
-                    sc.spawn(move || {
-                        let comm = ThreadComm { hub, rank: r };
-                        let mut s = SlabConduction::new(&comm, g, p.clone()).unwrap();
-                        let mut t = t0.clone();
-                        let e = s.step_replicated(&comm, &mut t, rho, mat, mats, 0.01).unwrap_err();
-                        assert!(t.iter().zip(t0.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "t unchanged");
-                        e
-                    })
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        let errs: Vec<String> = on_ranks(2, |comm| {
+            let mut s = SlabConduction::new(comm, &g, p.clone()).unwrap();
+            let mut t = t0.clone();
+            let e = s.step_replicated(comm, &mut t, &rho, &mat, &mats, 0.01).unwrap_err();
+            assert!(t.iter().zip(t0.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "t unchanged");
+            e
         });
         assert_eq!(errs[0], errs[1]);
         assert!(errs[0].contains("temperature -1"), "{}", errs[0]);
