@@ -106,6 +106,12 @@ impl Distributed {
         Ok(Some(Distributed { comm, halo, lg, whole: grid.clone(), hydro, own: Own::Mask(vec![]), active: false }))
     }
 
+    /// The cells of the rank's box that hold particles (own and ghost layers), whole-grid
+    /// ranges.
+    pub fn box_cells(&self) -> Region {
+        self.halo.block.filled()
+    }
+
     /// The decomposition (px, py, pz).
     pub fn dims(&self) -> [usize; 3] {
         self.halo.blocks.dims
@@ -256,6 +262,17 @@ impl Distributed {
     /// rank's message at once. `release`: the rank's store `p` is emptied after packing
     /// (the end of a phase), else kept (a checkpoint).
     pub fn gather(&self, p: &mut Particles, release: bool) -> Result<(Particles, Vec<u32>), String> {
+        self.gather_to(p, release, false)
+    }
+
+    /// [`Distributed::gather`] onto rank 0 only (the outputs, a checkpoint): the other
+    /// ranks send their own particles to it in turn (point to point) and get an empty
+    /// store and no ranges back, so no rank but the writer ever holds the whole store.
+    pub fn gather_root(&self, p: &mut Particles, release: bool) -> Result<(Particles, Vec<u32>), String> {
+        self.gather_to(p, release, true)
+    }
+
+    fn gather_to(&self, p: &mut Particles, release: bool, root_only: bool) -> Result<(Particles, Vec<u32>), String> {
         let cs = self.hydro.cell_start();
         if cs.len() != self.lg.cells() + 1 {
             return Err("distributed state: gathered before its first step".into());
@@ -270,6 +287,11 @@ impl Distributed {
         }
         let my_cells = block::volume(&self.halo.block.own());
         let all = self.comm.all_gather_bytes(&mine[..4 * my_cells]);
+        if root_only && self.comm.rank() != 0 {
+            drop(all);
+            self.comm.exchange_bytes(Some(0), &mine, None);
+            return Ok((like.clone_shape(), Vec::new()));
+        }
         // per-cell counts of the whole grid, then its ranges
         let mut n = vec![0u32; g.cells()];
         for (r, b) in blocks.iter().enumerate() {
@@ -296,12 +318,16 @@ impl Distributed {
         wcs.push(at as u32);
         drop(n);
         let total = at as usize;
-        let mut whole = Halo::store_of(&like, total);
         let me = self.comm.rank();
+        let mut whole = Halo::store_of(&like, total);
         for (r, b) in blocks.iter().enumerate() {
             let cells = block::volume(&b.own());
             let mut msg = if r == me { std::mem::take(&mut mine) } else { Vec::new() };
-            self.comm.broadcast_bytes(r, &mut msg);
+            if !root_only {
+                self.comm.broadcast_bytes(r, &mut msg);
+            } else if r != me {
+                msg = self.comm.exchange_bytes(None, &[], Some(r));
+            }
             let np = block::message_particles(&msg, cells, &like)?;
             let dst: Vec<Range<usize>> = block::rows(g, &b.own()).map(|c| wcs[c.start] as usize..wcs[c.end] as usize).collect();
             if dst.iter().map(|x| x.len()).sum::<usize>() != np {

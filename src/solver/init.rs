@@ -117,6 +117,13 @@ pub fn build_eos(s: &Scene) -> Result<Vec<EosModel>, String> {
 
 /// Fill the particle store from the bodies (earlier bodies win shared cells).
 pub fn particles(s: &Scene, eos: &[EosModel]) -> Particles {
+    particles_in(s, eos, None)
+}
+
+/// [`particles`] of the cells inside `region` only (whole-grid cell ranges; None: every
+/// cell), in the same order as those particles appear in the whole store: a rank of a
+/// distributed run builds its box and ghost layers without the whole state.
+pub fn particles_in(s: &Scene, eos: &[EosModel], region: Option<&[std::ops::Range<usize>; 3]>) -> Particles {
     let g = s.target.domain.grid();
     let mut p = Particles::default();
     let mut claimed = vec![0.0f64; g.cells()];
@@ -135,7 +142,12 @@ pub fn particles(s: &Scene, eos: &[EosModel]) -> Particles {
         let st = e_model.eval(rho, e_int);
         let u = b.initial.velocity;
         let ke = 0.5 * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
-        let r = cell_range(&g, b);
+        let mut r = cell_range(&g, b);
+        if let Some(reg) = region {
+            for a in 0..3 {
+                r[a] = (r[a].0.max(reg[a].start), r[a].1.min(reg[a].end).max(r[a].0.max(reg[a].start)));
+            }
+        }
         for k in r[2].0..r[2].1 {
             for j in r[1].0..r[1].1 {
                 for i in r[0].0..r[0].1 {

@@ -454,10 +454,16 @@ impl From<String> for RunError {
 }
 
 /// Fresh state of a scene.
-fn fresh_state(s: &Scene, plan: &Plan, eos: &[EosModel]) -> Result<State, String> {
+/// The state at t = 0; on a distributed run (`dist`) only the rank's box with its ghost
+/// layers (the rank's part of the whole store, in its order).
+fn fresh_state(s: &Scene, plan: &Plan, eos: &[EosModel], dist: Option<&Distributed>) -> Result<State, String> {
     let grid = s.target.domain.grid();
-    let mut particles = init::particles(s, eos);
-    if particles.is_empty() {
+    let mut particles = init::particles_in(s, eos, dist.map(|d| d.box_cells()).as_ref());
+    let empty = match dist {
+        Some(ds) => ds.sum(particles.len() as f64) == 0.0,
+        None => particles.is_empty(),
+    };
+    if empty {
         return Err("no matter in the domain: every body lies between cell centres".into());
     }
     if plan.strength {
@@ -499,10 +505,18 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     let plan = Plan::new(s);
     let eos = init::build_eos(s)?;
     let grid = s.target.domain.grid();
+    // MPI: the dynamic phases on a distributed state when the grid allows (`parallel::dist`)
+    let mut dist = if plan.hydro { super::stages::distributed(s, &plan)? } else { None };
+    let fresh = st.is_none();
     let mut st = match st.take() {
         Some(x) => x,
-        None => fresh_state(s, &plan, &eos)?,
+        None => fresh_state(s, &plan, &eos, dist.as_ref())?,
     };
+    // a fresh distributed run holds its box from the start (a restart scatters the whole
+    // state it read at its first dynamic pulse)
+    if let Some(ds) = dist.as_mut().filter(|_| fresh) {
+        ds.scatter(&mut st, &[]);
+    }
     let c_max = max_sound_speed(s, &eos);
     let end_time = dynamic_end_time(s, &plan, c_max);
     let mut melt = vec![0.0; st.particles.len()];
@@ -521,8 +535,6 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     if plan.damage {
         dynamic.push(super::stages::damage(s)?);
     }
-    // MPI: the dynamic phases on a distributed state when the grid allows (`parallel::dist`)
-    let mut dist = if plan.hydro { super::stages::distributed(s, &plan)? } else { None };
     // with it the replicated hydro stage (grid-sized arrays) is built only for the
     // between-pulse relaxation (`parallel::dist::Parked` holds its remap ranges till then)
     let mut parked = false;
@@ -541,7 +553,11 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     let mut book = match book.take() {
         Some(b) => b,
         None => {
-            let (e0, _) = energies(&st.particles);
+            let ds = dist.as_ref().filter(|d| d.active);
+            let e0 = match ds {
+                Some(ds) => ds.sum(energies_in(&st.particles, &|i| ds.is_own(i)).0),
+                None => energies(&st.particles).0,
+            };
             let mut b = Book {
                 history: History { columns: history_columns(s, &plan, quasi_static.is_some() && n_pulses > 1), rows: vec![] },
                 probe_cells: s.target.probes.iter().map(|p| grid.cell_of(p.at)).collect(),
@@ -556,7 +572,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 damped_energy: 0.0,
             };
             let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
-            record(&mut b, s, &st, &melt, Some(&cm), None);
+            record(&mut b, s, &st, &melt, Some(&cm), ds);
             b
         }
     };
@@ -624,11 +640,11 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 let mut p2 = prog.clone();
                 p2.wall_before += wall.elapsed().as_secs_f64();
                 let mut caches: Vec<Vec<u32>> = dynamic.iter().map(|d| d.cache()).collect();
-                // a distributed state is gathered for the checkpoint
+                // a distributed state is gathered onto rank 0 for the checkpoint
                 let mut whole = None;
                 let mut ck_book = None;
                 if let Some(ds) = dist.as_ref().filter(|d| d.active) {
-                    let (parts, cs) = ds.gather(&mut st.particles, false)?;
+                    let (parts, cs) = ds.gather_root(&mut st.particles, false)?;
                     caches[0] = cs;
                     // each rank updated the specific energy deposited on its own cells
                     let dep = st.deposited_per_cell.as_ref().map(|d| ds.assemble(d, 1));
@@ -814,27 +830,10 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 }
             }
         }
-        // the distributed state gathered: every rank holds the whole state again (the
-        // step's backup and the rank's store freed first), and the replicated hydro stage
-        // is built again when a pulse follows
-        if let Some(ds) = dist.as_mut().filter(|d| d.active) {
-            backup = crate::particles::Particles::default();
-            let (parts, cs) = ds.gather(&mut st.particles, true)?;
+        // a distributed state stays distributed between the pulses (cooling and
+        // relaxation run on the ranks' boxes); the criteria are merged at every phase end
+        if let Some(ds) = dist.as_ref().filter(|d| d.active) {
             book.criteria = ds.merged_criteria(&book.criteria, s)?;
-            st.particles = parts;
-            // each rank updated the specific energy deposited on its own cells
-            if let Some(d) = st.deposited_per_cell.as_mut() {
-                *d = ds.assemble(d, 1);
-            }
-            if let Some(h) = dynamic.first_mut().filter(|_| k + 1 < n_pulses) {
-                *h = super::stages::hydro(s, &plan, &eos)?;
-                h.set_cache(cs);
-                parked = false;
-            } else if let Some(h) = dynamic.first_mut() {
-                h.set_cache(cs);
-            }
-            ds.active = false;
-            refresh_melt(&st, &eos, &mut melt);
         }
         book.pulse.phase_time_s = phase_wall.elapsed().as_secs_f64();
         // cooling to the next pulse, then the matter is brought to rest in equilibrium
@@ -843,7 +842,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             let t_next = t_pulse + period;
             if let Some(th) = thermal.as_mut() {
                 let dur = t_next - st.time;
-                th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?;
+                match dist.as_mut().filter(|d| d.active) {
+                    Some(ds) => {
+                        th.cool_distributed(&mut st, ds, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?;
+                        ds.exchange(&mut st)?;
+                    }
+                    None => th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
+                }
             }
             st.time = t_next;
             if plan.hydro {
@@ -852,6 +857,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 // not computed) and without strength the free expansion
                 let next_dynamic = k + 1 < s.numerics.dynamic_pulses || k + 2 == n_pulses;
                 match &quasi_static {
+                    Some(q) if (dynamic_pulse || next_dynamic) && dist.as_ref().is_some_and(|d| d.active) => {
+                        let ds = dist.as_mut().ok_or_else(|| RunError::from("distributed relaxation without a distributed state".to_string()))?;
+                        let mut others: Vec<&mut dyn Stage> = dynamic.iter_mut().skip(1).map(|b| b.as_mut() as &mut dyn Stage).collect();
+                        let r = relax::relax_distributed(&mut st, ds, &mut others, q)?;
+                        book.damped_energy += r.damped_energy_J;
+                        book.pulse.relaxation = Some(r);
+                    }
                     Some(q) if dynamic_pulse || next_dynamic => {
                         if parked {
                             // the replicated stage for a relaxation no distributed phase preceded
@@ -880,17 +892,29 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if thermal.is_some() || plan.hydro {
                 refresh_eos(&mut st, &eos, &mut melt);
                 cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
-                record(&mut book, s, &st, &melt, Some(&cm), None);
+                let ds = dist.as_ref().filter(|d| d.active);
+                record(&mut book, s, &st, &melt, Some(&cm), ds);
                 // snapshots asked for after the first dynamic phase: the state at the
                 // second pulse's start
                 while k == 0 && s.output.snapshots.get(prog.next_snap).is_some_and(|&ts| ts <= t_next * (1.0 + 1e-12)) {
-                    snapshots.push(Snapshot { time: st.time, fields: fields_of(s, &plan, &st, &cm) });
+                    let mut fields = fields_of(s, &plan, &st, &cm);
+                    if let Some(ds) = ds {
+                        for f in fields.iter_mut() {
+                            f.data = ds.assemble(&f.data, f.ncomp);
+                        }
+                    }
+                    snapshots.push(Snapshot { time: st.time, fields });
                     prog.next_snap += 1;
                 }
             }
         }
-        book.pulse.end_mean_temperature_K = mean_temperature(&st);
-        book.pulse.residual_von_mises_Pa = derive(&st.particles).von_mises.iter().cloned().fold(0.0, f64::max);
+        let ds = dist.as_ref().filter(|d| d.active);
+        book.pulse.end_mean_temperature_K = mean_temperature(&st, ds);
+        let mut resid = [derive(&st.particles).von_mises.iter().cloned().fold(0.0, f64::max)];
+        if let Some(ds) = ds {
+            ds.maxes(&mut resid);
+        }
+        book.pulse.residual_von_mises_Pa = resid[0];
         book.pulses.push(book.pulse.clone());
         prog.in_pulse = false;
         prog.k += 1;
@@ -945,11 +969,26 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         b.finish_and_clear();
     }
     let steady_from = prog.steady_from;
+    // a distributed state is gathered onto rank 0, which writes the outputs; the energy
+    // at the end is the ranks' own sums, so every rank has the balance and the verdict
+    let mut e_end = None;
+    if let Some(ds) = dist.as_mut().filter(|d| d.active) {
+        e_end = Some(ds.sum(energies_in(&st.particles, &|i| ds.is_own(i)).0));
+        drop(std::mem::take(&mut backup));
+        let (parts, _) = ds.gather_root(&mut st.particles, true)?;
+        book.criteria = ds.merged_criteria(&book.criteria, s)?;
+        st.particles = parts;
+        // each rank updated the specific energy deposited on its own cells
+        if let Some(d) = st.deposited_per_cell.as_mut() {
+            *d = ds.assemble(d, 1);
+        }
+        ds.active = false;
+    }
     // final record
     cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
     let fields = fields_of(s, &plan, &st, &cm);
     let runtime = prog.wall_before + wall.elapsed().as_secs_f64();
-    let (e_end, _) = energies(&st.particles);
+    let e_end = e_end.unwrap_or_else(|| energies(&st.particles).0);
     let balance = (e_end - book.initial_energy - st.deposited_energy + st.boundary_energy_loss + book.damped_energy) / (book.initial_energy.abs() + st.deposited_energy).max(1e-300);
     let threads = rayon::current_num_threads();
     let peak_specific = st.deposited_per_cell.as_ref().map(|d| d.iter().cloned().fold(0.0f64, f64::max));
@@ -1058,14 +1097,19 @@ fn refresh_eos_temperature(st: &mut State, eos: &[EosModel], melt: &mut Vec<f64>
     }
 }
 
-fn mean_temperature(st: &State) -> f64 {
+/// Mass-weighted mean temperature (K); on a distributed state over the own particles of
+/// every rank (the sums added in rank order).
+fn mean_temperature(st: &State, dist: Option<&Distributed>) -> f64 {
     let p = &st.particles;
-    let (mut mt, mut m) = (0.0, 0.0);
-    for i in 0..p.len() {
-        mt += p.mass[i] * p.temperature[i];
-        m += p.mass[i];
+    let mut v = [0.0, 0.0];
+    for i in (0..p.len()).filter(|&i| dist.is_none_or(|ds| ds.is_own(i))) {
+        v[0] += p.mass[i] * p.temperature[i];
+        v[1] += p.mass[i];
     }
-    mt / m.max(1e-300)
+    if let Some(ds) = dist {
+        ds.sums(&mut v);
+    }
+    v[0] / v[1].max(1e-300)
 }
 
 /// Cell fields of the state for results.h5 and the report.

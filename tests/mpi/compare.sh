@@ -5,7 +5,9 @@
 #      value, deposited energy, history.csv entry and results.h5 cell field must agree
 #      within 1e-10 relative, with the same verdict (compare.py). `fpic check --ranks`
 #      says which stages run decomposed: the hydro of `decay` (z slabs), `sod` (x blocks)
-#      and `default` (with strength) does.
+#      and `default` (with strength) does; `train` (the default scene, two
+#      dynamic pulses 1 s apart) keeps its state distributed
+#      between the pulses, through the cooling and the quasi-static relaxation.
 # Usage: tests/mpi/compare.sh [RANKS [CASE...]]   (default 2 ranks, every case; more ranks
 # than cores run oversubscribed). FPIC_BLOCKS=PXxPYxPZ in the environment sets the block
 # decomposition of the mpirun runs (e.g. `FPIC_BLOCKS=2x2x1 tests/mpi/compare.sh 4 default
@@ -33,6 +35,7 @@ cases=(
   "thermal-pulse-train|tests/mpi/pulse-train.toml||600"
   "decay|tests/mpi/decay.toml||"
   "sod|validation/hydro-sod/scene.toml||"
+  "train||target.domain.cell=\"0.8 mm\";beam.pulses.count=2|"
 )
 # a case asked for that is not in the list is an error, not a silent skip
 for want in "${only[@]}"; do
@@ -48,7 +51,11 @@ for c in "${cases[@]}"; do
   if [ ${#only[@]} -gt 0 ] && [[ ! " ${only[*]} " == *" $name "* ]]; then continue; fi
   args=(run --quiet)
   [ -n "$scene" ] && args+=("$scene")
-  [ -n "$set" ] && args+=(--set "$set")
+  # several overrides are separated by ';'
+  if [ -n "$set" ]; then
+    IFS=';' read -r -a sets <<<"$set"
+    for x in "${sets[@]}"; do args+=(--set "$x"); done
+  fi
   t0=$(date +%s%N)
   "$BIN" "${args[@]}" --out "$work/$name-1" >"$work/$name-1.log" 2>&1 || { cat "$work/$name-1.log"; exit 1; }
   t1=$(date +%s%N)
