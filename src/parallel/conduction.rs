@@ -144,6 +144,34 @@ impl Conductor {
             Conductor::Blocks(b) => b.step_replicated(&*super::world(), t, rho, mat, materials, dt),
         }
     }
+
+    /// One step of the own cells of a distributed state (`super::dist`: the hydro's box
+    /// `own`, whole-grid cell ranges, of the decomposition `dims`): `t`, `rho`, `mat` of
+    /// those cells, x fastest, `t` advanced in place ([`BlockConduction::step_own`],
+    /// [`SlabConduction::step_own`]). The boundary loss and the heat change of the info
+    /// are the sums over all ranks. An error on every rank when the conductor's boxes are
+    /// not the hydro's (the serial solver, another decomposition).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_own(&mut self, comm: &dyn Comm, dims: [usize; 3], own: &[Range<usize>; 3], t: &mut [f64], rho: &[f64], mat: &[u16], materials: &[Material], dt: f64) -> Result<StepInfo, String> {
+        let mismatch = |what: String| format!("distributed conduction: the hydro's box x {:?} y {:?} z {:?} of {} x {} x {} blocks is not the conduction's ({what})", own[0], own[1], own[2], dims[0], dims[1], dims[2]);
+        match self {
+            Conductor::One(_) => Err(mismatch("the serial solver on the whole grid".into())),
+            Conductor::Slabs(s) => {
+                let same = dims == [1, 1, s.ranks] && own[0] == (0..s.n[0]) && own[1] == (0..s.n[1]) && own[2] == s.own;
+                if !same {
+                    return Err(mismatch(format!("z slabs on {} ranks, planes {:?}", s.ranks, s.own)));
+                }
+                s.step_own(comm, t, rho, mat, materials, dt)
+            }
+            Conductor::Blocks(b) => {
+                if b.dims() != dims || b.own() != *own {
+                    let (d, o) = (b.dims(), b.own());
+                    return Err(mismatch(format!("{} x {} x {} blocks, box x {:?} y {:?} z {:?}", d[0], d[1], d[2], o[0], o[1], o[2])));
+                }
+                b.step_own(comm, t, rho, mat, materials, dt)
+            }
+        }
+    }
 }
 
 impl SlabConduction {

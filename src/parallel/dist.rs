@@ -382,6 +382,64 @@ impl Distributed {
         best.unwrap_or_else(|| v.to_vec())
     }
 
+    /// The rank's communicator.
+    pub fn comm(&self) -> &dyn Comm {
+        &*self.comm
+    }
+
+    /// The rank's own cells in whole-grid indices, and in its grid's (`Spread::grid`).
+    pub fn own_cells(&self) -> (Region, Region) {
+        (self.halo.block.own(), self.halo.block.own_local())
+    }
+
+    /// Fill the ghost cells of a cell field on the rank's grid (`ncomp` values a cell,
+    /// cells in the grid's order) from their owners, as `BlockHalo::exchange` does the
+    /// particles: phases x, y, z with the two neighbours along the axis
+    /// (`Blocks::region`: along the axes exchanged before, every cell of the box, so
+    /// edges and corners come with the faces; 8 ncomp bytes a cell). The own cells and
+    /// the z padding layer are left as they are. Every rank must call it.
+    pub fn exchange_cells(&self, v: &mut [f64], ncomp: usize) -> Result<(), String> {
+        let lg = &self.lg;
+        if v.len() != ncomp * lg.cells() {
+            return Err(format!("distributed state: a cell field of {} values for {} cells of {ncomp}", v.len(), lg.cells()));
+        }
+        let (blocks, r) = (&self.halo.blocks, self.halo.rank);
+        let (mut from_lower, mut from_upper) = (Vec::new(), Vec::new());
+        for a in 0..3 {
+            let [lower, upper] = blocks.neighbours(r, a);
+            if lower.is_none() && upper.is_none() {
+                continue;
+            }
+            let [to_lower, to_upper] = std::array::from_fn(|side| {
+                let mut b = Vec::new();
+                if let Some(reg) = blocks.region(r, a, side, false) {
+                    b.reserve(8 * ncomp * block::volume(&reg));
+                    for c in block::rows(lg, &reg) {
+                        for x in &v[c.start * ncomp..c.end * ncomp] {
+                            b.extend_from_slice(&x.to_le_bytes());
+                        }
+                    }
+                }
+                b
+            });
+            self.comm.neighbour_exchange(lower, &to_lower, upper, &to_upper, &mut from_lower, &mut from_upper);
+            for (side, msg) in [(0, &from_lower), (1, &from_upper)] {
+                let Some(reg) = blocks.region(r, a, side, true) else { continue };
+                let want = 8 * ncomp * block::volume(&reg);
+                if msg.len() != want {
+                    return Err(format!("distributed state: a cell halo message of {} bytes from the {} neighbour along {}, expected {want}", msg.len(), ["lower", "upper"][side], ["x", "y", "z"][a]));
+                }
+                let mut it = msg.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
+                for c in block::rows(lg, &reg) {
+                    for x in &mut v[c.start * ncomp..c.end * ncomp] {
+                        *x = it.next().unwrap_or(f64::NAN);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Bytes of the rank's particle store (its allocated fields).
     pub fn store_bytes(p: &Particles) -> usize {
         p.mass.capacity() * 8 * (15 + p.strength.as_ref().map_or(0, |_| 7) + p.damage.as_ref().map_or(0, |_| 2)) + p.body.capacity() * 4 + p.damage.as_ref().map_or(0, |d| d.fractured.capacity())

@@ -8,6 +8,9 @@ use crate::hydro::stage::{DeviatorUpdate, HydroParams, HydroStage};
 use crate::material::damage::kanel_1996::{self, Kanel};
 use crate::material::eos::EosModel;
 use crate::material::strength::StrengthModel;
+use crate::grid::Grid;
+use crate::parallel::block;
+use crate::parallel::dist::{Distributed, Spread};
 use crate::scene::{Scene, ThermalBoundary};
 
 /// Strength models per material, as the hydro's deviator hook. A material without a
@@ -155,20 +158,116 @@ impl ThermalStage {
     /// Conduct for `duration` in `steps` implicit steps growing geometrically (ratio 1.5),
     /// so the steep gradients just after a pulse get short steps.
     pub fn cool(&mut self, st: &mut State, duration: f64, steps: usize) -> Result<(), StageError> {
-        if duration <= 0.0 {
-            return Ok(());
-        }
-        let r: f64 = 1.5;
-        let n = steps.max(1) as i32;
-        let dt0 = duration * (r - 1.0) / (r.powi(n) - 1.0);
-        let mut t = 0.0;
-        for k in 0..n {
-            let dt = if k == n - 1 { duration - t } else { dt0 * r.powi(k) };
+        for dt in cooling_steps(duration, steps) {
             self.run(st, dt)?;
-            t += dt;
         }
         Ok(())
     }
+
+    /// [`ThermalStage::cool`] on a distributed state (`parallel::dist`): the same steps,
+    /// each [`ThermalStage::run_distributed`].
+    pub fn cool_distributed(&mut self, st: &mut State, ds: &Distributed, duration: f64, steps: usize) -> Result<(), StageError> {
+        for dt in cooling_steps(duration, steps) {
+            self.run_distributed(st, ds, dt)?;
+        }
+        Ok(())
+    }
+
+    /// [`Stage::run`] on a distributed state between pulses (issue 9): `st.particles` is
+    /// the rank's store (own particles and ghost copies, `parallel::dist`), `st.grid` the
+    /// whole grid. The cell matter and temperatures are taken on the rank's grid (its box
+    /// with the ghost layers: complete on the own cells and the inner ghost layers), the
+    /// conduction steps the own cells (`Conductor::step_own`: the conductor's boxes must be
+    /// the hydro's), the energy and temperature change of the own cells are sent to the
+    /// neighbours' ghost cells (`Distributed::exchange_cells`), and every particle of the
+    /// store takes its cells' share: an own particle gets the one-rank increments of the
+    /// replicated [`Stage::run`] on the same ranks, bit for bit. Ghost copies reaching out of
+    /// the rank's grid miss the part beyond it (stale, as after a hydro step, until the
+    /// next `Distributed::exchange`). Arrays of the rank's grid only; the boundary loss is
+    /// the sum over the ranks, on every rank.
+    pub fn run_distributed(&mut self, st: &mut State, ds: &Distributed, dt: f64) -> Result<(), StageError> {
+        if !ds.active {
+            return Err(StageError::Fatal("the distributed cooling ran on a replicated state".into()));
+        }
+        self.step_on(ds.grid(), st, dt, Some(ds))
+    }
+
+    /// One step on grid `g` (the whole grid, or with `ds` the rank's box of it): cell
+    /// matter and temperature from the particles, the conduction (all cells, or the own
+    /// cells of `ds` with the ghost cells' changes from their owners), the energy change
+    /// ρV ∫Cp dT per cell to the particles, the cell temperature change to the particles
+    /// whose centre lies in it.
+    fn step_on(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<(), StageError> {
+        let cm = transfer::cell_matter(g, &st.particles, st.materials.len());
+        let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
+        // energy change per cell: the heat content ρV ∫Cp dT of its material
+        let de_of = |c: usize, t_new: f64| {
+            let m = cm.material[c];
+            if m == transfer::VACUUM {
+                0.0
+            } else {
+                let cp = &self.props[m as usize].cp;
+                cm.mass[c] * (cp.integral(t_new) - cp.integral(t_old[c]))
+            }
+        };
+        let (de, dtc, info) = match ds {
+            None => {
+                let mut t_new = t_old.clone();
+                let info = self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt).map_err(StageError::Fatal)?;
+                let de: Vec<f64> = (0..g.cells()).map(|c| de_of(c, t_new[c])).collect();
+                let dtc: Vec<f64> = t_new.iter().zip(&t_old).map(|(a, b)| a - b).collect();
+                (de, dtc, info)
+            }
+            Some(ds) => {
+                let (own, own_local) = ds.own_cells();
+                let cells: Vec<usize> = block::rows(g, &own_local).flatten().collect();
+                let mut t: Vec<f64> = cells.iter().map(|&c| t_old[c]).collect();
+                let rho: Vec<f64> = cells.iter().map(|&c| cm.density[c]).collect();
+                let mat: Vec<u16> = cells.iter().map(|&c| cm.material[c]).collect();
+                let info = self.cond.step_own(ds.comm(), ds.dims(), &own, &mut t, &rho, &mat, &st.materials, dt).map_err(StageError::Fatal)?;
+                // (ΔE, ΔT) per cell, the ghost cells' from their owners
+                let mut dq = vec![0.0; 2 * g.cells()];
+                for (&c, &tn) in cells.iter().zip(&t) {
+                    dq[2 * c] = de_of(c, tn);
+                    dq[2 * c + 1] = tn - t_old[c];
+                }
+                ds.exchange_cells(&mut dq, 2).map_err(StageError::Fatal)?;
+                let de = dq.iter().step_by(2).copied().collect();
+                let dtc = dq.iter().skip(1).step_by(2).copied().collect();
+                (de, dtc, info)
+            }
+        };
+        transfer::add_cell_energy(g, &mut st.particles, &cm.mass, &de);
+        st.boundary_energy_loss += info.boundary_loss;
+        // particles take the new cell temperature shift
+        let p = &mut st.particles;
+        for i in 0..p.len() {
+            if let Some([a, b, c]) = g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
+                p.temperature[i] += dtc[g.idx(a, b, c)];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The steps of a cooling of `duration` (s) in `steps` implicit steps growing
+/// geometrically (ratio 1.5), the last one ending at `duration` exactly; none for a
+/// duration ≤ 0.
+fn cooling_steps(duration: f64, steps: usize) -> Vec<f64> {
+    if duration <= 0.0 {
+        return Vec::new();
+    }
+    let r: f64 = 1.5;
+    let n = steps.max(1) as i32;
+    let dt0 = duration * (r - 1.0) / (r.powi(n) - 1.0);
+    let mut t = 0.0;
+    let mut out = Vec::with_capacity(n as usize);
+    for k in 0..n {
+        let dt = if k == n - 1 { duration - t } else { dt0 * r.powi(k) };
+        out.push(dt);
+        t += dt;
+    }
+    out
 }
 
 impl Stage for ThermalStage {
@@ -186,33 +285,7 @@ impl Stage for ThermalStage {
     }
     fn run(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
         let g = st.grid.clone();
-        let cm = transfer::cell_matter(&g, &st.particles, st.materials.len());
-        let t_old = transfer::cell_average(&g, &st.particles, &st.particles.temperature, &cm.mass);
-        let mut t_new = t_old.clone();
-        let info = self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt).map_err(StageError::Fatal)?;
-        // energy change per cell: the heat content ρV ∫Cp dT of its material
-        let de: Vec<f64> = (0..g.cells())
-            .map(|c| {
-                let m = cm.material[c];
-                if m == transfer::VACUUM {
-                    0.0
-                } else {
-                    let cp = &self.props[m as usize].cp;
-                    cm.mass[c] * (cp.integral(t_new[c]) - cp.integral(t_old[c]))
-                }
-            })
-            .collect();
-        transfer::add_cell_energy(&g, &mut st.particles, &cm.mass, &de);
-        st.boundary_energy_loss += info.boundary_loss;
-        // particles take the new cell temperature shift
-        let p = &mut st.particles;
-        for i in 0..p.len() {
-            if let Some([a, b, c]) = g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
-                let k = g.idx(a, b, c);
-                p.temperature[i] += t_new[k] - t_old[k];
-            }
-        }
-        Ok(())
+        self.step_on(&g, st, dt, None)
     }
 }
 
