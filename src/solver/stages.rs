@@ -165,10 +165,16 @@ impl ThermalStage {
     }
 
     /// [`ThermalStage::cool`] on a distributed state (`parallel::dist`): the same steps,
-    /// each [`ThermalStage::run_distributed`].
-    pub fn cool_distributed(&mut self, st: &mut State, ds: &Distributed, duration: f64, steps: usize) -> Result<(), StageError> {
-        for dt in cooling_steps(duration, steps) {
+    /// each [`ThermalStage::run_distributed`], then the ghost copies refreshed from their
+    /// owners (`Distributed::exchange`; the particles did not move, so the hydro's cell
+    /// ranges hold), so that the state leaves the cooling with exact ghosts.
+    pub fn cool_distributed(&mut self, st: &mut State, ds: &mut Distributed, duration: f64, steps: usize) -> Result<(), StageError> {
+        let dts = cooling_steps(duration, steps);
+        for &dt in &dts {
             self.run_distributed(st, ds, dt)?;
+        }
+        if !dts.is_empty() {
+            ds.exchange(st).map_err(StageError::Fatal)?;
         }
         Ok(())
     }
@@ -181,10 +187,12 @@ impl ThermalStage {
     /// the hydro's), the energy and temperature change of the own cells are sent to the
     /// neighbours' ghost cells (`Distributed::exchange_cells`), and every particle of the
     /// store takes its cells' share: an own particle gets the one-rank increments of the
-    /// replicated [`Stage::run`] on the same ranks, bit for bit. Ghost copies reaching out of
-    /// the rank's grid miss the part beyond it (stale, as after a hydro step, until the
-    /// next `Distributed::exchange`). Arrays of the rank's grid only; the boundary loss is
-    /// the sum over the ranks, on every rank.
+    /// replicated [`Stage::run`] on the same ranks, bit for bit. Ghost copies that overlap
+    /// the outermost ghost layer (whose cell mass misses the particles beyond the box)
+    /// take a wrong share: stale, as after a hydro step, until the next
+    /// `Distributed::exchange` (which [`ThermalStage::cool_distributed`] makes at its end).
+    /// Arrays of the rank's grid only; the boundary loss is the sum over the ranks, on
+    /// every rank.
     pub fn run_distributed(&mut self, st: &mut State, ds: &Distributed, dt: f64) -> Result<(), StageError> {
         if !ds.active {
             return Err(StageError::Fatal("the distributed cooling ran on a replicated state".into()));
@@ -372,5 +380,136 @@ mod thermal_stage_tests {
         eprintln!("particle energy {e0:.9e} → {e1:.9e} J (rel {:.2e}); moved out of the hot layers {moved:.4e} J", (e1 - e0) / e0);
         assert!(moved > 1e-3 * hot0, "heat flowed: {moved}");
         assert!((e1 - e0).abs() <= 1e-9 * moved, "lost {} J of {moved} J moved", e0 - e1);
+    }
+
+    /// A graphite block in vacuum on an `n` grid of 1 mm cells (one vacuum layer on each
+    /// face, two at the +x face): one particle of one cell size per cell, its centre 0.8
+    /// of a cell into it (each straddles 8 cells), a hot spot of 1900 K at the grid's
+    /// centre (across the block cuts) over 400 K; and the whole grid's per-cell ranges of
+    /// the store (it is in cell order).
+    fn block_state(n: [usize; 3]) -> (State, Vec<u32>) {
+        let g = Grid::new([0.0; 3], [1e-3; 3], n);
+        let m = library::graphite();
+        let cu = CaloricCurve::new(&m);
+        let mut p = Particles::default();
+        let mut count = vec![0u32; g.cells()];
+        for k in 1..n[2] - 1 {
+            for j in 1..n[1] - 1 {
+                for i in 1..n[0] - 2 {
+                    let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
+                    count[g.idx(i, j, k)] += 1;
+                    p.body.push(0);
+                    p.material.push(0);
+                    for a in 0..3 {
+                        p.x[a].push(x[a]);
+                        p.h[a].push(1e-3);
+                        p.u[a].push(0.0);
+                    }
+                    p.mass.push(m.density * 1e-9);
+                    p.rho.push(m.density);
+                    let r2: f64 = (0..3).map(|a| (x[a] * 1e3 - 0.5 * n[a] as f64).powi(2)).sum();
+                    let t = 400.0 + 1500.0 * (-r2 / 6.0).exp();
+                    p.temperature.push(t);
+                    p.e.push(cu.energy(t));
+                    p.p.push(0.0);
+                    p.c.push(0.0);
+                }
+            }
+        }
+        let mut cs = vec![0u32];
+        for c in count {
+            cs.push(cs[cs.len() - 1] + c);
+        }
+        (State::at_rest(g, vec![m], p), cs)
+    }
+
+    /// The cooling of a distributed state (`run_distributed` through `cool_distributed`)
+    /// on thread ranks — 2 × 1 × 1 and 2 × 2 × 1 blocks (`Conductor::Blocks`) and 1 × 1 × 2
+    /// (z slabs, the upper box with its padding layer) — against the replicated cooling on
+    /// the same ranks (the field gathered every step) and one rank's: graphite (k(T),
+    /// Cp(T): Picard), radiating surfaces, 5 steps of 0.2 s in all. Own particles, gathered
+    /// in the one-rank order: T and e bit for bit the replicated run's, the boundary loss
+    /// too; against one rank within 1e-12 (the partitioned sweeps round differently from
+    /// Thomas); Σ m e + loss conserved as on one rank. The ghost copies, refreshed at the
+    /// end, are the replicated run's bits as well.
+    #[test]
+    fn distributed_cooling_matches_one_rank() {
+        use crate::parallel::conduction::tests::{on_ranks, ThreadComm};
+        use crate::parallel::conduction::Conductor;
+        use crate::parallel::dist::Spread;
+        use std::collections::HashMap;
+        use std::rc::Rc;
+        let (duration, steps) = (0.2, 5);
+        let bits = |v: f64| v.to_bits();
+        for (n, dims) in [([16, 8, 8], [2, 1, 1]), ([14, 14, 6], [2, 2, 1]), ([6, 6, 17], [1, 1, 2])] {
+            let ranks: usize = dims.iter().product();
+            let (st0, cs) = block_state(n);
+            let mut params = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+            params.picard_tol = 1e-10;
+            let props = crate::thermal::ThermalProps::all(&st0.materials).unwrap();
+            let energy = |p: &Particles| (0..p.len()).map(|i| p.mass[i] * p.e[i]).sum::<f64>();
+            let e0 = energy(&st0.particles);
+            // one rank
+            let mut one = st0.clone();
+            let mut th1 = ThermalStage { cond: Conduction::new(&one.grid, params.clone()).unwrap().into(), props: props.clone() };
+            th1.cool(&mut one, duration, steps).unwrap();
+            let runs = on_ranks(ranks, |comm| {
+                crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
+                let make = |g: &Grid| HydroStage::new(g, &st0.materials, HydroParams::default());
+                let mut ds = crate::parallel::dist::Distributed::for_run(&st0.grid, make).unwrap().expect("a distributed state");
+                assert_eq!(ds.dims(), dims);
+                let mut st = st0.clone();
+                ds.scatter(&mut st, &cs);
+                let mut th = ThermalStage { cond: Conductor::new(comm, &st.grid, params.clone()).unwrap(), props: props.clone() };
+                th.cool_distributed(&mut st, &mut ds, duration, steps).unwrap();
+                let mut rep = st0.clone();
+                let mut th_rep = ThermalStage { cond: Conductor::new(comm, &rep.grid, params.clone()).unwrap(), props: props.clone() };
+                th_rep.cool(&mut rep, duration, steps).unwrap();
+                // the store's ghost copies (refreshed at the end) against the replicated run
+                let at: HashMap<[u64; 3], usize> = (0..rep.particles.len()).map(|i| ([0, 1, 2].map(|a| bits(rep.particles.x[a][i])), i)).collect();
+                let (p, q) = (&st.particles, &rep.particles);
+                let mut ghosts = 0;
+                for i in (0..p.len()).filter(|&i| !ds.is_own(i)) {
+                    let k = at[&[0, 1, 2].map(|a| bits(p.x[a][i]))];
+                    assert_eq!((bits(p.temperature[i]), bits(p.e[i])), (bits(q.temperature[k]), bits(q.e[k])), "{dims:?}, rank {}: ghost {i}", comm.rank);
+                    ghosts += 1;
+                }
+                let own = ds.counts(&st.particles).0;
+                let (whole, _) = ds.gather(&mut st.particles, false).unwrap();
+                (whole, st.boundary_energy_loss, rep, own, ghosts)
+            });
+            let (whole, loss, _, _, _) = &runs[0];
+            let (mut worst_t, mut worst_e) = (0.0f64, 0.0f64);
+            for (r, (w, l, rp, own, ghosts)) in runs.iter().enumerate() {
+                assert_eq!(w.len(), one.particles.len(), "{dims:?}, rank {r}: gathered particles");
+                for i in 0..w.len() {
+                    assert_eq!((bits(w.temperature[i]), bits(w.e[i])), (bits(rp.particles.temperature[i]), bits(rp.particles.e[i])), "{dims:?}, rank {r}: particle {i} against the replicated run");
+                    assert_eq!((bits(w.temperature[i]), bits(w.e[i])), (bits(whole.temperature[i]), bits(whole.e[i])), "{dims:?}: rank {r}'s gather");
+                }
+                assert_eq!(bits(*l), bits(rp.boundary_energy_loss), "{dims:?}, rank {r}: boundary loss against the replicated run");
+                assert_eq!(bits(*l), bits(*loss), "{dims:?}, rank {r}: boundary loss");
+                assert!(*ghosts > 0, "{dims:?}, rank {r}: ghosts checked");
+                eprintln!("{dims:?} rank {r}: {own} own particles, {ghosts} ghost copies, all the replicated run's bits");
+            }
+            let (p1, pw) = (&one.particles, whole);
+            for i in 0..pw.len() {
+                assert_eq!([0, 1, 2].map(|a| bits(pw.x[a][i])), [0, 1, 2].map(|a| bits(p1.x[a][i])), "{dims:?}: particle order");
+                let dt = (pw.temperature[i] - p1.temperature[i]).abs() / p1.temperature[i];
+                let de = (pw.e[i] - p1.e[i]).abs() / p1.e[i].abs();
+                worst_t = worst_t.max(dt);
+                worst_e = worst_e.max(de);
+                assert!(dt <= 1e-12 && de <= 1e-12, "{dims:?}: particle {i}: T {} vs {} K, e {} vs {} J/kg", pw.temperature[i], p1.temperature[i], pw.e[i], p1.e[i]);
+            }
+            let moved = (0..p1.len()).map(|i| p1.mass[i] * (p1.e[i] - st0.particles.e[i]).abs()).sum::<f64>();
+            let (d1, dd) = (energy(p1) + one.boundary_energy_loss - e0, energy(pw) + loss - e0);
+            let rel_loss = (loss - one.boundary_energy_loss).abs() / one.boundary_energy_loss;
+            eprintln!(
+                "{dims:?}: against one rank T within {worst_t:.2e}, e within {worst_e:.2e} (relative); boundary loss {loss:.6e} J ({rel_loss:.1e} from one rank's), |Δe| moved {moved:.4e} J; Σ m e + loss − E0: {dd:.3e} J here, {d1:.3e} J on one rank (E0 {e0:.6e} J)"
+            );
+            assert!(one.boundary_energy_loss > 1e-3 * moved, "{dims:?}: the surfaces radiate");
+            assert!(rel_loss <= 1e-10, "{dims:?}: boundary loss {loss:e} vs {:e}", one.boundary_energy_loss);
+            assert!(dd.abs() <= 1e-9 * moved, "{dims:?}: energy defect {dd:e} J of {moved:e} J moved");
+            assert!((dd - d1).abs() <= 1e-12 * e0, "{dims:?}: energy defect {dd:e} J vs one rank's {d1:e} J");
+        }
     }
 }
