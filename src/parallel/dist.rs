@@ -29,6 +29,7 @@ use crate::hydro::stage::particle_state;
 use crate::hydro::HydroStage;
 use crate::particles::Particles;
 use crate::solver::diagnostics::CriteriaTracker;
+use crate::solver::relax::NodeMomentum;
 use crate::solver::stage::{DtLimit, Stage, StageError, State};
 use std::ops::Range;
 use std::rc::Rc;
@@ -245,6 +246,139 @@ impl Distributed {
         self.own = Own::Runs(self.halo.own_runs(&self.lg, &cs));
         self.hydro.set_cache(cs);
         Ok(())
+    }
+
+    /// The between-pulse relaxation's modes on the rank's hydro (`solver::relax`): pseudo
+    /// time, and the node velocities carried from step to step with the sums over its own
+    /// cells and nodes only (`NodeMomentum::count_own`); off again with `on` false.
+    /// Returns whether the node velocities are carried.
+    pub fn set_relaxation(&mut self, on: bool) -> bool {
+        self.hydro.set_pseudo_time(on);
+        let nodal = self.hydro.carry_node_velocities(on);
+        if let Some(c) = self.hydro.carried_nodes().filter(|_| on) {
+            c.count_own(&self.lg, self.halo.block.own_local());
+        }
+        nodal
+    }
+
+    /// The node velocities the rank's hydro carries (`set_relaxation`).
+    pub fn carried_nodes(&mut self) -> Option<&mut NodeMomentum> {
+        self.hydro.carried_nodes()
+    }
+
+    /// A step's outcome agreed by every rank: a violation or a failure on any rank is one
+    /// on every rank (a failure wins), so that all accept it or all retry.
+    pub fn agree(&self, r: Result<(), StageError>, time: f64) -> Result<(), StageError> {
+        let [bad, fatal] = super::any(&*self.comm, [r.is_err(), matches!(r, Err(StageError::Fatal(_)))]);
+        match r {
+            Err(StageError::Fatal(m)) => Err(StageError::Fatal(m)),
+            _ if fatal => Err(StageError::Fatal("a step failed on another rank".into())),
+            Err(v) => Err(v),
+            Ok(()) if bad => Err(StageError::Violation { what: "a violation on another rank".into(), particle: usize::MAX, cell: None, time, state: String::new() }),
+            Ok(()) => Ok(()),
+        }
+    }
+
+    /// One step of the relaxation on the rank's box: the hydro (`run_hydro`, with the
+    /// carried node velocities of `set_relaxation`), then `others` (acting per particle
+    /// on the store), agreed by every rank (`agree`); an accepted step refreshes the
+    /// ghost particles (`exchange`) and the ghost node velocities (`exchange_nodes`).
+    pub fn relax_step(&mut self, st: &mut State, others: &mut [&mut dyn Stage], dt: f64) -> Result<(), StageError> {
+        let r = self.run_hydro(st, dt).and_then(|()| others.iter_mut().try_for_each(|s| s.run(st, dt)));
+        self.agree(r, st.time)?;
+        self.exchange(st).map_err(StageError::Fatal)?;
+        self.exchange_nodes().map_err(StageError::Fatal)
+    }
+
+    /// The nodes of rank `r`'s box grid along `a` (whole-grid node indices) and its own
+    /// ones: a node is own on the rank whose own cells [lo, hi) hold its index, the top
+    /// node of the whole grid on the last box (`NodeMomentum::count_own`).
+    fn node_ranges(&self, r: usize, a: usize) -> (Range<usize>, Range<usize>) {
+        let b = &self.halo.blocks.blocks[r];
+        let top = self.whole.n[a];
+        (b.glo[a]..b.ghi[a] + 1, b.lo[a]..if b.hi[a] == top { top + 1 } else { b.hi[a] })
+    }
+
+    /// The nodes (in the rank's box grid's node indices) that phase `a` of the node
+    /// exchange sends to the lower (`side` 0) or upper (1) neighbour along `a`, or
+    /// receives from it (`recv`): along `a` the rank's own nodes the neighbour's box holds
+    /// (send) or the neighbour's own nodes the rank's box holds (receive); along the axes
+    /// exchanged before every node of the box, along the later ones the own nodes (as
+    /// `Blocks::region` does with cells). The neighbour's box has the same ranges along
+    /// the other axes, so both sides walk the same nodes in the same order.
+    fn node_region(&self, a: usize, side: usize, recv: bool) -> Option<Region> {
+        let me = self.halo.rank;
+        let nb = self.halo.blocks.neighbours(me, a)[side]?;
+        let glo = self.halo.block.glo;
+        let cut = |x: Range<usize>, y: Range<usize>| x.start.max(y.start)..x.end.min(y.end).max(x.start.max(y.start));
+        Some(std::array::from_fn(|b| {
+            let (all, own) = self.node_ranges(me, b);
+            let r = match b.cmp(&a) {
+                std::cmp::Ordering::Less => all,
+                std::cmp::Ordering::Greater => own,
+                std::cmp::Ordering::Equal => {
+                    let (nb_all, nb_own) = self.node_ranges(nb, a);
+                    if recv {
+                        cut(all, nb_own)
+                    } else {
+                        cut(nb_all, own)
+                    }
+                }
+            };
+            r.start - glo[b]..r.end - glo[b]
+        }))
+    }
+
+    /// Refresh the carried node velocities of the ghost nodes of the rank's box grid from
+    /// their owners after a step (the forces at the ghost nodes near the box's outer faces
+    /// miss the particles beyond it): three phases x, y, z with the two neighbours along
+    /// each axis, the ghosts received along the earlier axes passed on (edges and
+    /// corners). 24 bytes a node. The kinematic masses and the last forces the sums use
+    /// are read at own nodes only and are not exchanged. Nothing to do before the first
+    /// step or without carried velocities.
+    pub fn exchange_nodes(&mut self) -> Result<(), String> {
+        let lg = self.lg.clone();
+        let regions: Vec<[[Option<Region>; 2]; 2]> = (0..3).map(|a| [0, 1].map(|side| [false, true].map(|recv| self.node_region(a, side, recv)))).collect();
+        let comm = self.comm.clone();
+        let Some(c) = self.hydro.carried_nodes().filter(|c| !c.u.is_empty()) else { return Ok(()) };
+        if c.u.len() != lg.nodes() {
+            return Err(format!("distributed state: {} carried node velocities for {} nodes", c.u.len(), lg.nodes()));
+        }
+        let nodes = |r: &Region| -> Vec<usize> {
+            let mut v = Vec::with_capacity(r.iter().map(|x| x.len()).product());
+            for k in r[2].clone() {
+                for j in r[1].clone() {
+                    v.extend(r[0].clone().map(|i| lg.node_idx(i, j, k)));
+                }
+            }
+            v
+        };
+        for (a, reg) in regions.iter().enumerate() {
+            let [lower, upper] = self.halo.blocks.neighbours(self.halo.rank, a);
+            if lower.is_none() && upper.is_none() {
+                continue;
+            }
+            let pack = |side: usize| -> Vec<u8> { reg[side][0].as_ref().map_or(Vec::new(), |r| nodes(r).into_iter().flat_map(|q| c.u[q]).flat_map(f64::to_le_bytes).collect()) };
+            let (to_lower, to_upper) = (pack(0), pack(1));
+            let (mut from_lower, mut from_upper) = (Vec::new(), Vec::new());
+            comm.neighbour_exchange(lower, &to_lower, upper, &to_upper, &mut from_lower, &mut from_upper);
+            for (side, msg) in [(0, &from_lower), (1, &from_upper)] {
+                let Some(r) = &reg[side][1] else { continue };
+                let at = nodes(r);
+                if msg.len() != 24 * at.len() {
+                    return Err(format!("distributed state: node message of {} bytes along {} for {} nodes", msg.len(), ["x", "y", "z"][a], at.len()));
+                }
+                for (q, v) in at.into_iter().zip(msg.chunks_exact(24)) {
+                    c.u[q] = std::array::from_fn(|k| f64::from_le_bytes(v[8 * k..8 * k + 8].try_into().unwrap_or([0; 8])));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Minimum over the ranks (every rank gets the same).
+    pub fn min(&self, x: f64) -> f64 {
+        self.comm.min(x)
     }
 
     /// Every rank's own particles in the one-rank order (by cell of the whole grid) on

@@ -76,8 +76,10 @@
 use super::stage::{Stage, StageError, State};
 use crate::grid::Grid;
 use crate::hydro::{self, DeviatorUpdate, Nodes, SyncPtr, CHUNK};
+use crate::parallel::dist::{Distributed, Spread};
 use crate::particles::Particles;
 use rayon::prelude::*;
+use std::ops::Range;
 use std::time::Instant;
 
 /// Parameters of a relaxation (`[numerics] quasi_static`, `damping_time`,
@@ -183,9 +185,44 @@ pub struct NodeMomentum {
     k: Vec<f64>,
     /// The last step's node forces (N).
     f_prev: Vec<[f64; 3]>,
+    /// On a rank of a distributed state (`count_own`): the cells and nodes of its box
+    /// that its sums count; None: every node and particle.
+    own: Option<Counted>,
+}
+
+/// The part of a rank's box the sums of [`NodeMomentum`] count.
+#[derive(Clone, Debug)]
+struct Counted {
+    /// Own cells, in the box grid's indices.
+    cells: [Range<usize>; 3],
+    /// Per node of the box grid: whether it is own.
+    nodes: Vec<bool>,
 }
 
 impl NodeMomentum {
+    /// Count only the own part of a rank's box grid `g` in the sums (`force2`,
+    /// `force2_mass`, `modulus_volume`, `work_change`, `mu2`, `kinetic`, `damp`): the
+    /// particles of the own cells `cells` (box grid indices) and the own nodes. A node
+    /// belongs to the rank whose own cell range [lo, hi) holds its index along every
+    /// axis, the top node plane of the whole grid to the last box (its `hi` is the box
+    /// grid's top), so every node of the whole grid is own on exactly one rank.
+    pub fn count_own(&mut self, g: &Grid, cells: [Range<usize>; 3]) {
+        let own_node = |a: usize, i: usize| cells[a].contains(&i) || (i == cells[a].end && cells[a].end == g.n[a]);
+        let mut nodes = Vec::with_capacity(g.nodes());
+        for k in 0..=g.n[2] {
+            for j in 0..=g.n[1] {
+                for i in 0..=g.n[0] {
+                    nodes.push(own_node(0, i) && own_node(1, j) && own_node(2, k));
+                }
+            }
+        }
+        self.own = Some(Counted { cells, nodes });
+    }
+    /// Whether node `j` is counted in the sums.
+    #[inline]
+    fn counts(&self, j: usize) -> bool {
+        self.own.as_ref().is_none_or(|o| o.nodes[j])
+    }
     /// After the mass and momentum scatter (periodic copies folded): the node momentum
     /// becomes M u of the carried velocities (nodes that had no mass start at rest).
     pub fn restore_momentum(&self, n: &mut Nodes) {
@@ -220,19 +257,38 @@ impl NodeMomentum {
             let gm = hook.map_or(0.0, |h| h.shear_modulus(parts.material[i], rho, parts.p[i], parts.temperature[i]));
             rho * parts.c[i] * parts.c[i] + 4.0 / 3.0 * gm.max(0.0)
         };
-        let mv: Vec<[f64; 2]> = (0..parts.len().div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
+        self.modulus_volume = match &self.own {
+            None => {
+                let mv: Vec<[f64; 2]> = (0..parts.len().div_ceil(CHUNK))
+                    .into_par_iter()
+                    .map(|c| {
+                        let mut a = [0.0; 2];
+                        for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
+                            let v = parts.volume(i);
+                            a[0] += v * moduli(i);
+                            a[1] += v;
+                        }
+                        a
+                    })
+                    .collect();
+                mv.iter().fold([0.0; 2], |s, a| [s[0] + a[0], s[1] + a[1]])
+            }
+            Some(o) => {
+                // the particles of the own cells, row by row (the store is sorted by cell)
                 let mut a = [0.0; 2];
-                for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
-                    let v = parts.volume(i);
-                    a[0] += v * moduli(i);
-                    a[1] += v;
+                for k in o.cells[2].clone() {
+                    for j in o.cells[1].clone() {
+                        let c = g.idx(o.cells[0].start, j, k);
+                        for i in cell_start[c] as usize..cell_start[c + o.cells[0].len()] as usize {
+                            let v = parts.volume(i);
+                            a[0] += v * moduli(i);
+                            a[1] += v;
+                        }
+                    }
                 }
                 a
-            })
-            .collect();
-        self.modulus_volume = mv.iter().fold([0.0; 2], |s, a| [s[0] + a[0], s[1] + a[1]]);
+            }
+        };
         hydro::for_each_layer_coloured(g, cell_start, |r| {
             for i in r {
                 let st = hydro::stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
@@ -275,9 +331,10 @@ impl NodeMomentum {
                 .par_chunks(CHUNK)
                 .zip(n.clip.par_chunks(CHUNK))
                 .zip(self.u.par_chunks(CHUNK).zip(self.f_prev.par_chunks(CHUNK)).zip(self.mass.par_chunks(CHUNK)))
-                .map(|((v, c), ((u, fp), m))| {
+                .enumerate()
+                .map(|(q, ((v, c), ((u, fp), m)))| {
                     let (mut w, mut k) = (0.0, 0.0);
-                    for i in 0..v.len() {
+                    for i in (0..v.len()).filter(|&i| self.counts(q * CHUNK + i)) {
                         for a in 0..3 {
                             if v[i].m > 0.0 && c[i] & (1u8 << a) == 0 {
                                 w += u[i][a] * (v[i].f[a] - fp[i][a]);
@@ -311,10 +368,11 @@ impl NodeMomentum {
             .v
             .par_chunks(CHUNK)
             .zip(n.clip.par_chunks(CHUNK))
-            .map(|(v, c)| {
+            .enumerate()
+            .map(|(q, (v, c))| {
                 let (mut s, mut sm) = (0.0, 0.0);
-                for (nd, &c) in v.iter().zip(c) {
-                    if nd.m > 0.0 {
+                for (i, (nd, &c)) in v.iter().zip(c).enumerate() {
+                    if nd.m > 0.0 && self.counts(q * CHUNK + i) {
                         for a in 0..3 {
                             if c & (1u8 << a) == 0 {
                                 s += nd.f[a] * nd.f[a];
@@ -348,8 +406,7 @@ impl NodeMomentum {
     /// Underwood's estimate of the lowest frequency for the adaptive damping (Underwood
     /// 1983, §5; he forms u·K u with the diagonal of K, here the full K acts).
     pub fn rayleigh_omega2(&self, dt: f64) -> Option<f64> {
-        let w2 = -self.work_change / (dt * self.mu2);
-        (self.mu2 > 0.0 && w2 > 0.0 && w2.is_finite()).then_some(w2)
+        rayleigh_omega2(self.work_change, self.mu2, dt)
     }
     /// Σ ½ M' |u|² (J), summed in fixed chunks.
     pub fn kinetic(&self) -> f64 {
@@ -357,7 +414,8 @@ impl NodeMomentum {
             .u
             .par_chunks(CHUNK)
             .zip(self.mass.par_chunks(CHUNK))
-            .map(|(u, m)| u.iter().zip(m).map(|(u, m)| 0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])).sum::<f64>())
+            .enumerate()
+            .map(|(q, (u, m))| u.iter().zip(m).enumerate().filter(|&(i, _)| self.counts(q * CHUNK + i)).map(|(_, (u, m))| 0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])).sum::<f64>())
             .collect();
         parts.iter().sum()
     }
@@ -373,10 +431,21 @@ impl NodeMomentum {
     }
 }
 
+/// [`NodeMomentum::rayleigh_omega2`] of the sums `work_change` and `mu2` (over the ranks).
+fn rayleigh_omega2(work_change: f64, mu2: f64, dt: f64) -> Option<f64> {
+    let w2 = -work_change / (dt * mu2);
+    (mu2 > 0.0 && w2 > 0.0 && w2.is_finite()).then_some(w2)
+}
+
 /// Damp the velocities over `dt` by u ← u e^{−dt/τ}, taking the removed kinetic energy
 /// out of the specific total energy `e` (so the internal energy is unchanged). Returns the
 /// energy removed (J), summed in particle order.
 pub fn damp(p: &mut Particles, dt: f64, tau: f64) -> f64 {
+    damp_counted(p, dt, tau, &|_| true)
+}
+
+/// [`damp`], the energy removed summed over the particles `counted` (own) only.
+fn damp_counted(p: &mut Particles, dt: f64, tau: f64, counted: &dyn Fn(usize) -> bool) -> f64 {
     let f = (-dt / tau).exp();
     let loss = 1.0 - f * f;
     let mut removed = 0.0;
@@ -387,7 +456,9 @@ pub fn damp(p: &mut Particles, dt: f64, tau: f64) -> f64 {
         }
         let de = 0.5 * u2 * loss;
         p.e[i] -= de;
-        removed += p.mass[i] * de;
+        if counted(i) {
+            removed += p.mass[i] * de;
+        }
     }
     removed
 }
@@ -404,14 +475,125 @@ fn stop_particles(p: &mut Particles) {
     }
 }
 
-/// Σ ½ m u² (J).
-fn kinetic(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2))).sum()
+/// Σ ½ m u² (J) over the particles `counted`, in particle order.
+fn kinetic(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
+    (0..p.len()).filter(|&i| counted(i)).map(|i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2))).sum()
 }
 
-/// Σ m e (J), in particle order.
-fn total_energy(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| p.mass[i] * p.e[i]).sum()
+/// Σ m e (J) over the particles `counted`, in particle order.
+fn total_energy(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
+    (0..p.len()).filter(|&i| counted(i)).map(|i| p.mass[i] * p.e[i]).sum()
+}
+
+/// Σ m |e| (J) over the particles `counted`, in particle order.
+fn energy_scale(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
+    (0..p.len()).filter(|&i| counted(i)).map(|i| p.mass[i] * p.e[i].abs()).sum()
+}
+
+/// What the relaxation loop steps: the whole state with its stages ([`relax`]), or a
+/// rank's part of a distributed state ([`relax_distributed`]). Every sum the loop forms is
+/// the counted (own) part of the rank, then [`Relaxed::sum`] over the ranks.
+trait Relaxed {
+    /// The smallest dt limit of the stages (over the ranks; +∞ without one).
+    fn dt_limit(&self, st: &State) -> f64;
+    /// One step of every stage. A violation on any rank is one on every rank; an
+    /// accepted step leaves the ghost particles and ghost node velocities refreshed.
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError>;
+    /// Keep a copy of the store and the carried node velocities before a step.
+    fn save(&mut self, st: &State);
+    /// Put the copy back after a rejected step; the stages forget the particle order.
+    fn restore(&mut self, st: &mut State);
+    /// The carried node velocities (nodal dynamic relaxation).
+    fn carried(&mut self) -> Option<&mut NodeMomentum>;
+    /// Whether particle `i` of the store is counted in the sums (own).
+    fn counted(&self, i: usize) -> bool;
+    /// Element-wise sums over the ranks, added in rank order.
+    fn sum(&self, v: &mut [f64]);
+}
+
+/// The whole state on one rank (or replicated) with its stages.
+struct Replicated<'a, 'b> {
+    stages: &'a mut [&'b mut dyn Stage],
+    backup: Particles,
+    node_backup: NodeMomentum,
+}
+
+impl Relaxed for Replicated<'_, '_> {
+    fn dt_limit(&self, st: &State) -> f64 {
+        self.stages.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min)
+    }
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
+        self.stages.iter_mut().try_for_each(|s| s.run(st, dt))
+    }
+    fn save(&mut self, st: &State) {
+        self.backup.clone_from(&st.particles);
+        if let Some(c) = carried(self.stages) {
+            self.node_backup.clone_from(c);
+        }
+    }
+    fn restore(&mut self, st: &mut State) {
+        st.particles.clone_from(&self.backup);
+        if let Some(c) = carried(self.stages) {
+            c.clone_from(&self.node_backup);
+        }
+        for s in self.stages.iter_mut() {
+            s.invalidate();
+        }
+    }
+    fn carried(&mut self) -> Option<&mut NodeMomentum> {
+        carried(self.stages)
+    }
+    fn counted(&self, _i: usize) -> bool {
+        true
+    }
+    fn sum(&self, _v: &mut [f64]) {}
+}
+
+/// A rank's part of a distributed state: its hydro (`Distributed::relax_step`) and the
+/// other stages, which act per particle on its store.
+struct OnRanks<'a, 'b> {
+    ds: &'a mut Distributed,
+    others: &'a mut [&'b mut dyn Stage],
+    backup: Particles,
+    node_backup: NodeMomentum,
+}
+
+impl Relaxed for OnRanks<'_, '_> {
+    fn dt_limit(&self, st: &State) -> f64 {
+        // the hydro's limit is global; the others' over the rank's store, folded over the ranks
+        let others = self.others.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min);
+        self.ds.dt_limit(st).map_or(f64::INFINITY, |l| l.dt).min(self.ds.min(others))
+    }
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
+        self.ds.relax_step(st, self.others, dt)
+    }
+    fn save(&mut self, st: &State) {
+        self.backup.clone_from(&st.particles);
+        if let Some(c) = self.ds.carried_nodes() {
+            self.node_backup.clone_from(c);
+        }
+    }
+    fn restore(&mut self, st: &mut State) {
+        // the store of the last exchange back: its own particles are those the rank had
+        // then; the rank's hydro forgets its remap ranges, as one rank's does
+        st.particles.clone_from(&self.backup);
+        if let Some(c) = self.ds.carried_nodes() {
+            c.clone_from(&self.node_backup);
+        }
+        self.ds.invalidate();
+        for s in self.others.iter_mut() {
+            s.invalidate();
+        }
+    }
+    fn carried(&mut self) -> Option<&mut NodeMomentum> {
+        self.ds.carried_nodes()
+    }
+    fn counted(&self, i: usize) -> bool {
+        self.ds.is_own(i)
+    }
+    fn sum(&self, v: &mut [f64]) {
+        self.ds.sums(v);
+    }
 }
 
 /// Relax `st` to equilibrium with `stages` (hydro with strength, then damage) under the
@@ -420,26 +602,71 @@ fn total_energy(p: &Particles) -> f64 {
 /// that could not be made good.
 pub fn relax(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic) -> Result<Relaxation, String> {
     let wall = Instant::now();
-    if !(q.damping_time > 0.0 && q.damping_time.is_finite()) {
-        return Err(format!("quasi-static relaxation: the damping time must be positive, got {:e} s", q.damping_time));
-    }
-    let e_scale: f64 = (0..st.particles.len()).map(|i| st.particles.mass[i] * st.particles.e[i].abs()).sum();
-    let (e_start, loss_start) = (total_energy(&st.particles), st.boundary_energy_loss);
+    check(q)?;
     let mut nodal = false;
     for s in stages.iter_mut() {
         s.set_pseudo_time(true);
         nodal |= s.carry_node_velocities(true);
     }
-    let mut out = Relaxation { damping_time_s: q.damping_time, nodal, ..Default::default() };
-    let r = relax_loop(st, stages, q, &mut out, e_scale);
-    for s in stages.iter_mut() {
+    let mut r = Replicated { stages, backup: Particles::default(), node_backup: NodeMomentum::default() };
+    let out = relax_with(st, &mut r, q, nodal, wall);
+    for s in r.stages.iter_mut() {
         s.set_pseudo_time(false);
         s.carry_node_velocities(false);
     }
-    r?;
+    out
+}
+
+/// [`relax`] on a distributed state (`parallel::dist`, between `scatter` and `gather`):
+/// the rank's hydro with carried node velocities on its box (its ghost node velocities
+/// refreshed from their owners after every step, `Distributed::exchange_nodes`) and
+/// `others` (the damage stage) on its store; every sum of the loop over the rank's own
+/// nodes and particles, added over the ranks in rank order, so that every rank takes the
+/// same decisions: the one-rank relaxation but for the round-off of those sums. Every
+/// rank gets the same report.
+pub fn relax_distributed(st: &mut State, ds: &mut Distributed, others: &mut [&mut dyn Stage], q: &QuasiStatic) -> Result<Relaxation, String> {
+    let wall = Instant::now();
+    check(q)?;
+    if !ds.active {
+        return Err("quasi-static relaxation: the state is not distributed".into());
+    }
+    let mut nodal = ds.set_relaxation(true);
+    for s in others.iter_mut() {
+        s.set_pseudo_time(true);
+        nodal |= s.carry_node_velocities(true);
+    }
+    let mut r = OnRanks { ds, others, backup: Particles::default(), node_backup: NodeMomentum::default() };
+    let out = relax_with(st, &mut r, q, nodal, wall);
+    r.ds.set_relaxation(false);
+    for s in r.others.iter_mut() {
+        s.set_pseudo_time(false);
+        s.carry_node_velocities(false);
+    }
+    out
+}
+
+/// The damping time must be positive.
+fn check(q: &QuasiStatic) -> Result<(), String> {
+    if !(q.damping_time > 0.0 && q.damping_time.is_finite()) {
+        return Err(format!("quasi-static relaxation: the damping time must be positive, got {:e} s", q.damping_time));
+    }
+    Ok(())
+}
+
+/// The relaxation of [`relax`] on what `r` steps, its stages' modes set (`nodal`: the node
+/// velocities are carried).
+fn relax_with<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, nodal: bool, wall: Instant) -> Result<Relaxation, String> {
+    let mut v = [energy_scale(&st.particles, &|i| r.counted(i)), total_energy(&st.particles, &|i| r.counted(i))];
+    r.sum(&mut v);
+    let [e_scale, e_start] = v;
+    let loss_start = st.boundary_energy_loss;
+    let mut out = Relaxation { damping_time_s: q.damping_time, nodal, ..Default::default() };
+    relax_loop(st, r, q, &mut out, e_scale)?;
     if nodal {
         // the node kinetic energy left is dropped with the carried velocities
-        out.damped_energy_J = e_start - total_energy(&st.particles) - (st.boundary_energy_loss - loss_start);
+        let mut e_end = [total_energy(&st.particles, &|i| r.counted(i))];
+        r.sum(&mut e_end);
+        out.damped_energy_J = e_start - e_end[0] - (st.boundary_energy_loss - loss_start);
     } else {
         out.damped_energy_J = out.damping_work_J;
     }
@@ -453,10 +680,14 @@ fn carried<'a>(stages: &'a mut [&mut dyn Stage]) -> Option<&'a mut NodeMomentum>
 }
 
 /// The damped steps of [`relax`] until equilibrium or the step cap.
-fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
-    let mut backup = st.particles.clone();
-    let mut node_backup = NodeMomentum::default();
-    let (mut ke, mut ke_peak) = (if out.nodal { 0.0 } else { kinetic(&st.particles) }, 0.0f64);
+fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
+    let mut ke = 0.0;
+    if !out.nodal {
+        let mut v = [kinetic(&st.particles, &|i| r.counted(i))];
+        r.sum(&mut v);
+        ke = v[0];
+    }
+    let mut ke_peak = 0.0f64;
     let (mut force, mut force_peak) = (0.0f64, 0.0f64);
     let force_tol = q.tolerance.sqrt();
     let (mut tau, mut dt_prev) = (q.damping_time, 0.0);
@@ -473,19 +704,15 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
         if out.steps >= q.max_steps {
             break;
         }
-        let mut dt = stages.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min);
+        let mut dt = r.dt_limit(st);
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(format!("quasi-static relaxation: no admissible time step (dt = {dt:e} s) after {} steps", out.steps));
         }
-        backup.clone_from(&st.particles);
-        if let Some(c) = carried(stages) {
-            node_backup.clone_from(c);
-        }
+        r.save(st);
         let loss_before = st.boundary_energy_loss;
         let mut tries = 0;
         loop {
-            let r = stages.iter_mut().try_for_each(|s| s.run(st, dt));
-            match r {
+            match r.step(st, dt) {
                 Ok(()) => break,
                 Err(StageError::Fatal(m)) => return Err(m),
                 Err(v @ StageError::Violation { .. }) => {
@@ -493,47 +720,50 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
                     if tries > q.max_retries {
                         return Err(format!("quasi-static relaxation: step {} rejected {tries} times (dt down to {dt:.3e} s): {v}", out.steps));
                     }
-                    st.particles.clone_from(&backup);
+                    r.restore(st);
                     st.boundary_energy_loss = loss_before;
-                    if let Some(c) = carried(stages) {
-                        c.clone_from(&node_backup);
-                    }
-                    for s in stages.iter_mut() {
-                        s.invalidate();
-                    }
                     dt *= 0.5;
                 }
             }
         }
-        if let Some(c) = carried(stages) {
+        if let Some(c) = r.carried() {
             if out.steps == 0 {
                 stop_particles(&mut st.particles);
             }
             // adaptive damping: critical for the slowest mode the velocity shows, never
             // heavier than the default
-            if let Some(w2) = c.rayleigh_omega2(dt_prev) {
+            let mut v = [c.work_change, c.mu2];
+            r.sum(&mut v);
+            if let Some(w2) = rayleigh_omega2(v[0], v[1], dt_prev) {
                 w2_seen = w2;
                 tau = (0.5 / w2.sqrt()).clamp(q.damping_time, ADAPTIVE_DAMPING_CAP * q.damping_time);
             }
-            out.damping_work_J += c.damp((-dt / tau).exp());
-            ke = c.kinetic();
-            force = c.force2.sqrt();
+            let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
+            let mut v = [c.damp((-dt / tau).exp()), c.kinetic(), c.force2];
+            r.sum(&mut v);
+            out.damping_work_J += v[0];
+            ke = v[1];
+            force = v[2].sqrt();
         } else {
-            out.damping_work_J += damp(&mut st.particles, dt, q.damping_time);
-            ke = kinetic(&st.particles);
+            let mut v = [damp_counted(&mut st.particles, dt, q.damping_time, &|i| r.counted(i)), kinetic(&st.particles, &|i| r.counted(i))];
+            r.sum(&mut v);
+            out.damping_work_J += v[0];
+            ke = v[1];
         }
         out.pseudo_time_s += dt;
         out.steps += 1;
         dt_prev = dt;
     }
     out.final_damping_time_s = tau;
-    if let Some(c) = carried(stages) {
+    if let Some(c) = r.carried() {
+        let mut v = [c.force2_mass, c.modulus_volume[0], c.modulus_volume[1]];
+        r.sum(&mut v);
+        let [force2_mass, mv, vol] = v;
         out.slowest_omega_rad_s = w2_seen.sqrt();
-        let strain = if w2_seen > 0.0 { 0.5 * c.force2_mass / w2_seen } else { 0.0 };
+        let strain = if w2_seen > 0.0 { 0.5 * force2_mass / w2_seen } else { 0.0 };
         out.residual_energy_J = ke + strain;
-        let [mv, v] = c.modulus_volume;
-        if v > 0.0 {
-            out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / v) / v).sqrt();
+        if vol > 0.0 {
+            out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / vol) / vol).sqrt();
         }
     }
     out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
