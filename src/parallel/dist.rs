@@ -29,7 +29,7 @@ use crate::hydro::stage::particle_state;
 use crate::hydro::HydroStage;
 use crate::particles::Particles;
 use crate::solver::diagnostics::CriteriaTracker;
-use crate::solver::relax::NodeMomentum;
+use crate::solver::relax::{ExactSum, NodeMomentum};
 use crate::solver::stage::{DtLimit, Stage, StageError, State};
 use std::ops::Range;
 use std::rc::Rc;
@@ -374,6 +374,25 @@ impl Distributed {
             }
         }
         Ok(())
+    }
+
+    /// The ranks' exact sums added (every rank gets the same sums, those of one rank).
+    pub fn sum_exact(&self, v: &mut [ExactSum]) {
+        let mine: Vec<u8> = v.iter().flat_map(|s| s.to_bytes()).collect();
+        let all = self.comm.all_gather_bytes(&mine);
+        let n = v.len().max(1);
+        for (k, s) in v.iter_mut().enumerate() {
+            *s = ExactSum::default();
+            for b in &all {
+                let w = b.len() / n;
+                // a malformed message makes the sum NaN on every rank
+                s.merge(&b.get(k * w..(k + 1) * w).and_then(ExactSum::from_bytes).unwrap_or_else(|| {
+                    let mut bad = ExactSum::default();
+                    bad.add(f64::NAN);
+                    bad
+                }));
+            }
+        }
     }
 
     /// Minimum over the ranks (every rank gets the same).

@@ -72,6 +72,17 @@
 //! (less what left through the boundary): the damping's sum plus the node kinetic energy
 //! left at the end and the changes of M' as the particles move (`damping_work_J` is the
 //! damping's sum alone).
+//!
+//! Sums and ranks: every sum of the loop (forces, kinetic energies, the Rayleigh
+//! quotient's terms, the energies) is exact ([`ExactSum`]), so it does not depend on the
+//! order of its terms: the adaptive damping amplifies round-off (added in another order,
+//! the final stresses of the misaligned test body moved by 1e-7 of their largest
+//! magnitude). On a distributed state ([`relax_distributed`], `parallel::dist`) each rank
+//! relaxes its box: its hydro carries the velocities of its box's nodes, the ghost nodes'
+//! taken from their owners after every step (`Distributed::exchange_nodes`), the sums
+//! run over its own nodes and particles and are added over the ranks, and a step
+//! rejected on any rank is retried on every rank; the result is the one-rank relaxation
+//! bit for bit (test below, on x and x–y cuts and with a retry).
 
 use super::stage::{Stage, StageError, State};
 use crate::grid::Grid;
@@ -168,19 +179,19 @@ pub struct NodeMomentum {
     /// Kinematic mass M' of the last step per node (kg; `hydro::node_velocities`).
     pub mass: Vec<f64>,
     /// Σ |F|² of the last step over the nodes with mass, wall-clipped components left
-    /// out (N²).
-    pub force2: f64,
+    /// out (N²). The sums are exact ([`ExactSum`]).
+    pub force2: ExactSum,
     /// Σ |F|²/M' of the last step over the same components (N²/kg = W/s).
-    pub force2_mass: f64,
+    pub force2_mass: ExactSum,
     /// Σ_p V_p ρ_p c_L,p² (J) and Σ_p V_p (m³) of the last step: the volume-mean P-wave
     /// modulus of the residual-stress estimate.
-    pub modulus_volume: [f64; 2],
+    pub modulus_volume: [ExactSum; 2],
     /// Σ_n u_n·(F_n − F_n^prev) over the carried velocities u and the forces of this
     /// and the last step (W; 0 on the first step): −Δt times the Rayleigh quotient's
     /// numerator u·K u of the velocity field (`rayleigh_omega2`).
-    pub work_change: f64,
+    pub work_change: ExactSum,
     /// Σ_n M'_n |u_n|² of the carried velocities with the last step's masses (kg m²/s²).
-    pub mu2: f64,
+    pub mu2: ExactSum,
     /// Stiffness row-sum bound per node (N/m; scratch of `stiffness_masses`).
     k: Vec<f64>,
     /// The last step's node forces (N).
@@ -258,31 +269,28 @@ impl NodeMomentum {
             rho * parts.c[i] * parts.c[i] + 4.0 / 3.0 * gm.max(0.0)
         };
         self.modulus_volume = match &self.own {
-            None => {
-                let mv: Vec<[f64; 2]> = (0..parts.len().div_ceil(CHUNK))
-                    .into_par_iter()
-                    .map(|c| {
-                        let mut a = [0.0; 2];
-                        for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
-                            let v = parts.volume(i);
-                            a[0] += v * moduli(i);
-                            a[1] += v;
-                        }
-                        a
-                    })
-                    .collect();
-                mv.iter().fold([0.0; 2], |s, a| [s[0] + a[0], s[1] + a[1]])
-            }
+            None => (0..parts.len().div_ceil(CHUNK))
+                .into_par_iter()
+                .map(|c| {
+                    let mut a = [ExactSum::default(), ExactSum::default()];
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
+                        let v = parts.volume(i);
+                        a[0].add(v * moduli(i));
+                        a[1].add(v);
+                    }
+                    a
+                })
+                .reduce(Default::default, merged),
             Some(o) => {
                 // the particles of the own cells, row by row (the store is sorted by cell)
-                let mut a = [0.0; 2];
+                let mut a = [ExactSum::default(), ExactSum::default()];
                 for k in o.cells[2].clone() {
                     for j in o.cells[1].clone() {
                         let c = g.idx(o.cells[0].start, j, k);
                         for i in cell_start[c] as usize..cell_start[c + o.cells[0].len()] as usize {
                             let v = parts.volume(i);
-                            a[0] += v * moduli(i);
-                            a[1] += v;
+                            a[0].add(v * moduli(i));
+                            a[1].add(v);
                         }
                     }
                 }
@@ -324,31 +332,27 @@ impl NodeMomentum {
     /// After the forces are final (`hydro::wall_clip_force`): keep the kinematic masses
     /// and the squared out-of-balance force.
     pub fn record_forces(&mut self, n: &Nodes) {
-        let (mut wc, mut mu2) = (0.0, 0.0);
+        let [mut wc, mut mu2] = [ExactSum::default(), ExactSum::default()];
         if self.u.len() == n.v.len() && self.f_prev.len() == n.v.len() {
-            let parts: Vec<(f64, f64)> = n
+            [wc, mu2] = n
                 .v
                 .par_chunks(CHUNK)
                 .zip(n.clip.par_chunks(CHUNK))
                 .zip(self.u.par_chunks(CHUNK).zip(self.f_prev.par_chunks(CHUNK)).zip(self.mass.par_chunks(CHUNK)))
                 .enumerate()
                 .map(|(q, ((v, c), ((u, fp), m)))| {
-                    let (mut w, mut k) = (0.0, 0.0);
+                    let mut s = [ExactSum::default(), ExactSum::default()];
                     for i in (0..v.len()).filter(|&i| self.counts(q * CHUNK + i)) {
                         for a in 0..3 {
                             if v[i].m > 0.0 && c[i] & (1u8 << a) == 0 {
-                                w += u[i][a] * (v[i].f[a] - fp[i][a]);
+                                s[0].add(u[i][a] * (v[i].f[a] - fp[i][a]));
                             }
-                            k += m[i] * u[i][a] * u[i][a];
+                            s[1].add(m[i] * u[i][a] * u[i][a]);
                         }
                     }
-                    (w, k)
+                    s
                 })
-                .collect();
-            for (w, k) in parts {
-                wc += w;
-                mu2 += k;
-            }
+                .reduce(Default::default, merged);
         }
         self.work_change = wc;
         self.mu2 = mu2;
@@ -364,28 +368,26 @@ impl NodeMomentum {
                 *m = if nd.m > 0.0 { nd.mk } else { 0.0 };
             }
         });
-        let parts: Vec<(f64, f64)> = n
+        [self.force2, self.force2_mass] = n
             .v
             .par_chunks(CHUNK)
             .zip(n.clip.par_chunks(CHUNK))
             .enumerate()
             .map(|(q, (v, c))| {
-                let (mut s, mut sm) = (0.0, 0.0);
+                let mut s = [ExactSum::default(), ExactSum::default()];
                 for (i, (nd, &c)) in v.iter().zip(c).enumerate() {
                     if nd.m > 0.0 && self.counts(q * CHUNK + i) {
                         for a in 0..3 {
                             if c & (1u8 << a) == 0 {
-                                s += nd.f[a] * nd.f[a];
-                                sm += nd.f[a] * nd.f[a] / nd.mk;
+                                s[0].add(nd.f[a] * nd.f[a]);
+                                s[1].add(nd.f[a] * nd.f[a] / nd.mk);
                             }
                         }
                     }
                 }
-                (s, sm)
+                s
             })
-            .collect();
-        self.force2 = parts.iter().map(|p| p.0).sum();
-        self.force2_mass = parts.iter().map(|p| p.1).sum();
+            .reduce(Default::default, merged);
     }
     /// After `hydro::update_nodes`: keep u^{n+1} for the next step, and zero the kinetic
     /// power a·ū the main step would give the particles (the nodes carry the kinetic
@@ -406,29 +408,41 @@ impl NodeMomentum {
     /// Underwood's estimate of the lowest frequency for the adaptive damping (Underwood
     /// 1983, §5; he forms u·K u with the diagonal of K, here the full K acts).
     pub fn rayleigh_omega2(&self, dt: f64) -> Option<f64> {
-        rayleigh_omega2(self.work_change, self.mu2, dt)
+        rayleigh_omega2(self.work_change.value(), self.mu2.value(), dt)
     }
-    /// Σ ½ M' |u|² (J), summed in fixed chunks.
-    pub fn kinetic(&self) -> f64 {
-        let parts: Vec<f64> = self
-            .u
+    /// Σ ½ M' |u|² (J).
+    pub fn kinetic(&self) -> ExactSum {
+        self.u
             .par_chunks(CHUNK)
             .zip(self.mass.par_chunks(CHUNK))
             .enumerate()
-            .map(|(q, (u, m))| u.iter().zip(m).enumerate().filter(|&(i, _)| self.counts(q * CHUNK + i)).map(|(_, (u, m))| 0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])).sum::<f64>())
-            .collect();
-        parts.iter().sum()
+            .map(|(q, (u, m))| {
+                let mut s = ExactSum::default();
+                for (_, (u, m)) in u.iter().zip(m).enumerate().filter(|&(i, _)| self.counts(q * CHUNK + i)) {
+                    s.add(0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]));
+                }
+                s
+            })
+            .reduce(ExactSum::default, |mut a, b| {
+                a.merge(&b);
+                a
+            })
     }
-    /// u ← u f; returns the kinetic energy removed (J).
-    pub fn damp(&mut self, f: f64) -> f64 {
-        let before = self.kinetic();
+    /// u ← u f (the kinetic energy falls by the factor f²).
+    pub fn damp(&mut self, f: f64) {
         self.u.par_iter_mut().for_each(|u| {
             for x in u.iter_mut() {
                 *x *= f;
             }
         });
-        before * (1.0 - f * f)
     }
+}
+
+/// Pairs of exact sums added.
+fn merged(mut a: [ExactSum; 2], b: [ExactSum; 2]) -> [ExactSum; 2] {
+    a[0].merge(&b[0]);
+    a[1].merge(&b[1]);
+    a
 }
 
 /// [`NodeMomentum::rayleigh_omega2`] of the sums `work_change` and `mu2` (over the ranks).
@@ -437,18 +451,143 @@ fn rayleigh_omega2(work_change: f64, mu2: f64, dt: f64) -> Option<f64> {
     (mu2 > 0.0 && w2 > 0.0 && w2.is_finite()).then_some(w2)
 }
 
+/// Digits of [`ExactSum`]: 32-bit digits from 2^−1074 (the smallest subnormal) up past
+/// the largest f64 with the digits a 53-bit mantissa shifted by up to 31 bits spans.
+const EXACT_DIGITS: usize = 66;
+
+/// An exact sum of f64 values (a fixed-point superaccumulator): every term is added as the
+/// integer it is in units of 2^−1074, in 32-bit digits kept in i64 (carries deferred, so up
+/// to 2^31 terms), so the sum is the same integer whatever the order and grouping of the
+/// terms: over the chunks of a parallel pass, and over the ranks of a distributed state
+/// (`Distributed::sum_exact`). The relaxation's sums feed its adaptive damping, whose path
+/// is sensitive to round-off (a change of summation order moved the final stresses of
+/// the test below by 1e-7 of their largest magnitude): with exact sums a distributed
+/// relaxation gives the one-rank bits. `value` rounds the sum to an f64 (deterministic,
+/// within an ulp).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExactSum {
+    d: [i64; EXACT_DIGITS],
+    /// A NaN or infinite term (the sum is then NaN).
+    bad: bool,
+}
+
+impl Default for ExactSum {
+    fn default() -> Self {
+        ExactSum { d: [0; EXACT_DIGITS], bad: false }
+    }
+}
+
+impl ExactSum {
+    /// Add `x` exactly.
+    #[inline]
+    pub fn add(&mut self, x: f64) {
+        if x == 0.0 {
+            return;
+        }
+        if !x.is_finite() {
+            self.bad = true;
+            return;
+        }
+        let b = x.to_bits();
+        let e = ((b >> 52) & 0x7ff) as usize;
+        let frac = b & ((1u64 << 52) - 1);
+        // |x| = m 2^(s − 1074), s = max(e, 1) − 1
+        let (m, s) = if e == 0 { (frac, 0) } else { (frac | (1u64 << 52), e - 1) };
+        let (k, r) = (s / 32, s % 32);
+        let v = u128::from(m) << r;
+        let part = |q: u32| ((v >> q) & 0xffff_ffff) as i64;
+        if x > 0.0 {
+            self.d[k] += part(0);
+            self.d[k + 1] += part(32);
+            self.d[k + 2] += part(64);
+        } else {
+            self.d[k] -= part(0);
+            self.d[k + 1] -= part(32);
+            self.d[k + 2] -= part(64);
+        }
+    }
+    /// Add another sum exactly.
+    pub fn merge(&mut self, o: &ExactSum) {
+        for (a, b) in self.d.iter_mut().zip(&o.d) {
+            *a += b;
+        }
+        self.bad |= o.bad;
+    }
+    /// The digits with the carries propagated: each in [0, 2^32) but the top one, which
+    /// holds the sign.
+    fn normalised(&self) -> [i64; EXACT_DIGITS] {
+        let mut d = self.d;
+        for k in 0..EXACT_DIGITS - 1 {
+            let carry = d[k] >> 32;
+            d[k] -= carry << 32;
+            d[k + 1] += carry;
+        }
+        d
+    }
+    /// The sum rounded to an f64: the top 96 bits of its magnitude, rounded once more.
+    pub fn value(&self) -> f64 {
+        if self.bad {
+            return f64::NAN;
+        }
+        let mut d = self.normalised();
+        let negative = d[EXACT_DIGITS - 1] < 0;
+        if negative {
+            // two's complement of the digit string
+            let mut carry = 1i64;
+            for x in d.iter_mut() {
+                let v = (!*x & 0xffff_ffff) + carry;
+                *x = v & 0xffff_ffff;
+                carry = v >> 32;
+            }
+        }
+        let Some(h) = (0..EXACT_DIGITS).rev().find(|&k| d[k] != 0) else { return 0.0 };
+        let lo = h.saturating_sub(2);
+        let mut top = 0u128;
+        for k in (lo..=h).rev() {
+            top = (top << 32) | d[k] as u128;
+        }
+        // top × 2^(32 lo − 1074), scaled in two exact steps (no intermediate under- or
+        // overflow of the factors)
+        let e = 32 * lo as i32 - 1074;
+        let v = top as f64 * 2f64.powi(e / 2) * 2f64.powi(e - e / 2);
+        if negative {
+            -v
+        } else {
+            v
+        }
+    }
+    /// The digits as bytes (for a reduction over the ranks).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut b: Vec<u8> = self.d.iter().flat_map(|x| x.to_le_bytes()).collect();
+        b.push(u8::from(self.bad));
+        b
+    }
+    /// A sum from `to_bytes` (None when the length does not fit).
+    pub fn from_bytes(b: &[u8]) -> Option<ExactSum> {
+        if b.len() != 8 * EXACT_DIGITS + 1 {
+            return None;
+        }
+        let mut s = ExactSum::default();
+        for (x, c) in s.d.iter_mut().zip(b.chunks_exact(8)) {
+            *x = i64::from_le_bytes(c.try_into().ok()?);
+        }
+        s.bad = b[8 * EXACT_DIGITS] != 0;
+        Some(s)
+    }
+}
+
 /// Damp the velocities over `dt` by u ← u e^{−dt/τ}, taking the removed kinetic energy
 /// out of the specific total energy `e` (so the internal energy is unchanged). Returns the
 /// energy removed (J), summed in particle order.
 pub fn damp(p: &mut Particles, dt: f64, tau: f64) -> f64 {
-    damp_counted(p, dt, tau, &|_| true)
+    damp_counted(p, dt, tau, &|_| true).value()
 }
 
 /// [`damp`], the energy removed summed over the particles `counted` (own) only.
-fn damp_counted(p: &mut Particles, dt: f64, tau: f64, counted: &dyn Fn(usize) -> bool) -> f64 {
+fn damp_counted(p: &mut Particles, dt: f64, tau: f64, counted: &dyn Fn(usize) -> bool) -> ExactSum {
     let f = (-dt / tau).exp();
     let loss = 1.0 - f * f;
-    let mut removed = 0.0;
+    let mut removed = ExactSum::default();
     for i in 0..p.len() {
         let u2 = p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2);
         for a in 0..3 {
@@ -457,7 +596,7 @@ fn damp_counted(p: &mut Particles, dt: f64, tau: f64, counted: &dyn Fn(usize) ->
         let de = 0.5 * u2 * loss;
         p.e[i] -= de;
         if counted(i) {
-            removed += p.mass[i] * de;
+            removed.add(p.mass[i] * de);
         }
     }
     removed
@@ -475,19 +614,28 @@ fn stop_particles(p: &mut Particles) {
     }
 }
 
-/// Σ ½ m u² (J) over the particles `counted`, in particle order.
-fn kinetic(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
-    (0..p.len()).filter(|&i| counted(i)).map(|i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2))).sum()
+/// Σ over the particles `counted` of `term(i)`, exact.
+fn particle_sum(p: &Particles, counted: &dyn Fn(usize) -> bool, term: impl Fn(usize) -> f64) -> ExactSum {
+    let mut s = ExactSum::default();
+    for i in (0..p.len()).filter(|&i| counted(i)) {
+        s.add(term(i));
+    }
+    s
 }
 
-/// Σ m e (J) over the particles `counted`, in particle order.
-fn total_energy(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
-    (0..p.len()).filter(|&i| counted(i)).map(|i| p.mass[i] * p.e[i]).sum()
+/// Σ ½ m u² (J) over the particles `counted`.
+fn kinetic(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2)))
 }
 
-/// Σ m |e| (J) over the particles `counted`, in particle order.
-fn energy_scale(p: &Particles, counted: &dyn Fn(usize) -> bool) -> f64 {
-    (0..p.len()).filter(|&i| counted(i)).map(|i| p.mass[i] * p.e[i].abs()).sum()
+/// Σ m e (J) over the particles `counted`.
+fn total_energy(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| p.mass[i] * p.e[i])
+}
+
+/// Σ m |e| (J) over the particles `counted`.
+fn energy_scale(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| p.mass[i] * p.e[i].abs())
 }
 
 /// What the relaxation loop steps: the whole state with its stages ([`relax`]), or a
@@ -507,8 +655,8 @@ trait Relaxed {
     fn carried(&mut self) -> Option<&mut NodeMomentum>;
     /// Whether particle `i` of the store is counted in the sums (own).
     fn counted(&self, i: usize) -> bool;
-    /// Element-wise sums over the ranks, added in rank order.
-    fn sum(&self, v: &mut [f64]);
+    /// Sums of the ranks' parts, exact (so in any order the one-rank sums), as f64.
+    fn sum<const N: usize>(&self, v: [ExactSum; N]) -> [f64; N];
 }
 
 /// The whole state on one rank (or replicated) with its stages.
@@ -546,7 +694,9 @@ impl Relaxed for Replicated<'_, '_> {
     fn counted(&self, _i: usize) -> bool {
         true
     }
-    fn sum(&self, _v: &mut [f64]) {}
+    fn sum<const N: usize>(&self, v: [ExactSum; N]) -> [f64; N] {
+        v.map(|s| s.value())
+    }
 }
 
 /// A rank's part of a distributed state: its hydro (`Distributed::relax_step`) and the
@@ -591,8 +741,9 @@ impl Relaxed for OnRanks<'_, '_> {
     fn counted(&self, i: usize) -> bool {
         self.ds.is_own(i)
     }
-    fn sum(&self, v: &mut [f64]) {
-        self.ds.sums(v);
+    fn sum<const N: usize>(&self, mut v: [ExactSum; N]) -> [f64; N] {
+        self.ds.sum_exact(&mut v);
+        v.map(|s| s.value())
     }
 }
 
@@ -656,17 +807,14 @@ fn check(q: &QuasiStatic) -> Result<(), String> {
 /// The relaxation of [`relax`] on what `r` steps, its stages' modes set (`nodal`: the node
 /// velocities are carried).
 fn relax_with<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, nodal: bool, wall: Instant) -> Result<Relaxation, String> {
-    let mut v = [energy_scale(&st.particles, &|i| r.counted(i)), total_energy(&st.particles, &|i| r.counted(i))];
-    r.sum(&mut v);
-    let [e_scale, e_start] = v;
+    let [e_scale, e_start] = r.sum([energy_scale(&st.particles, &|i| r.counted(i)), total_energy(&st.particles, &|i| r.counted(i))]);
     let loss_start = st.boundary_energy_loss;
     let mut out = Relaxation { damping_time_s: q.damping_time, nodal, ..Default::default() };
     relax_loop(st, r, q, &mut out, e_scale)?;
     if nodal {
         // the node kinetic energy left is dropped with the carried velocities
-        let mut e_end = [total_energy(&st.particles, &|i| r.counted(i))];
-        r.sum(&mut e_end);
-        out.damped_energy_J = e_start - e_end[0] - (st.boundary_energy_loss - loss_start);
+        let [e_end] = r.sum([total_energy(&st.particles, &|i| r.counted(i))]);
+        out.damped_energy_J = e_start - e_end - (st.boundary_energy_loss - loss_start);
     } else {
         out.damped_energy_J = out.damping_work_J;
     }
@@ -683,9 +831,7 @@ fn carried<'a>(stages: &'a mut [&mut dyn Stage]) -> Option<&'a mut NodeMomentum>
 fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
     let mut ke = 0.0;
     if !out.nodal {
-        let mut v = [kinetic(&st.particles, &|i| r.counted(i))];
-        r.sum(&mut v);
-        ke = v[0];
+        [ke] = r.sum([kinetic(&st.particles, &|i| r.counted(i))]);
     }
     let mut ke_peak = 0.0f64;
     let (mut force, mut force_peak) = (0.0f64, 0.0f64);
@@ -732,23 +878,27 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
             }
             // adaptive damping: critical for the slowest mode the velocity shows, never
             // heavier than the default
-            let mut v = [c.work_change, c.mu2];
-            r.sum(&mut v);
-            if let Some(w2) = rayleigh_omega2(v[0], v[1], dt_prev) {
+            let v = [c.work_change.clone(), c.mu2.clone()];
+            let [work_change, mu2] = r.sum(v);
+            if let Some(w2) = rayleigh_omega2(work_change, mu2, dt_prev) {
                 w2_seen = w2;
                 tau = (0.5 / w2.sqrt()).clamp(q.damping_time, ADAPTIVE_DAMPING_CAP * q.damping_time);
             }
+            let f = (-dt / tau).exp();
             let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
-            let mut v = [c.damp((-dt / tau).exp()), c.kinetic(), c.force2];
-            r.sum(&mut v);
-            out.damping_work_J += v[0];
-            ke = v[1];
-            force = v[2].sqrt();
+            let (before, f2) = (c.kinetic(), c.force2.clone());
+            let [before, f2] = r.sum([before, f2]);
+            let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
+            c.damp(f);
+            let after = c.kinetic();
+            [ke] = r.sum([after]);
+            out.damping_work_J += before * (1.0 - f * f);
+            force = f2.sqrt();
         } else {
-            let mut v = [damp_counted(&mut st.particles, dt, q.damping_time, &|i| r.counted(i)), kinetic(&st.particles, &|i| r.counted(i))];
-            r.sum(&mut v);
-            out.damping_work_J += v[0];
-            ke = v[1];
+            let removed = damp_counted(&mut st.particles, dt, q.damping_time, &|i| r.counted(i));
+            let [removed, k] = r.sum([removed, kinetic(&st.particles, &|i| r.counted(i))]);
+            out.damping_work_J += removed;
+            ke = k;
         }
         out.pseudo_time_s += dt;
         out.steps += 1;
@@ -756,9 +906,8 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
     }
     out.final_damping_time_s = tau;
     if let Some(c) = r.carried() {
-        let mut v = [c.force2_mass, c.modulus_volume[0], c.modulus_volume[1]];
-        r.sum(&mut v);
-        let [force2_mass, mv, vol] = v;
+        let v = [c.force2_mass.clone(), c.modulus_volume[0].clone(), c.modulus_volume[1].clone()];
+        let [force2_mass, mv, vol] = r.sum(v);
         out.slowest_omega_rad_s = w2_seen.sqrt();
         let strain = if w2_seen > 0.0 { 0.5 * force2_mass / w2_seen } else { 0.0 };
         out.residual_energy_J = ke + strain;
@@ -769,4 +918,250 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
     out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
     out.final_force_ratio = if force_peak > 0.0 { force / force_peak } else { 0.0 };
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Boundary;
+    use crate::hydro::{HydroParams, HydroStage};
+    use crate::material::{library, Material};
+    use crate::parallel::conduction::tests::{on_ranks, ThreadComm};
+    use crate::particles::init::{push, CellInit};
+    use crate::particles::{DamageFields, StrengthFields};
+    use crate::solver::stage::DtLimit;
+    use crate::solver::stages::{DamageStage, StrengthHook, Q_EXPANSION_SOLID};
+    use std::rc::Rc;
+
+    /// A stage that rejects its `at`-th run (counted from 1) when `on`: a violation on
+    /// some ranks only.
+    struct Reject {
+        at: usize,
+        on: bool,
+        calls: usize,
+    }
+
+    impl Stage for Reject {
+        fn name(&self) -> &'static str {
+            "reject"
+        }
+        fn reads(&self) -> &'static [crate::solver::stage::FieldId] {
+            &[]
+        }
+        fn writes(&self) -> &'static [crate::solver::stage::FieldId] {
+            &[]
+        }
+        fn dt_limit(&self, _state: &State) -> Option<DtLimit> {
+            None
+        }
+        fn run(&mut self, state: &mut State, _dt: f64) -> Result<(), StageError> {
+            self.calls += 1;
+            if self.on && self.calls == self.at {
+                return Err(StageError::Violation { what: "test rejection".into(), particle: 0, cell: None, time: state.time, state: String::new() });
+            }
+            Ok(())
+        }
+    }
+
+    fn make(mats: &[Material], g: &Grid) -> Result<HydroStage, String> {
+        Ok(HydroStage::new(g, mats, HydroParams { q_exp: Q_EXPANSION_SOLID, ..HydroParams::default() })?.with_deviator(Box::new(StrengthHook::new(mats)?)))
+    }
+
+    /// A free graphite box with faces 0.1–0.7 of a cell off the cell faces (partial-cell
+    /// particles at its faces, 0.5 mm cells) and a tungsten insert of whole cells, heated
+    /// to 300 K + 40 K exp(−r²/2σ²) (σ 1.5 mm, off-centre), with strength and damage
+    /// fields: the particles sorted by the whole grid's first remap, its cell ranges, and
+    /// the body's damping time.
+    fn heated_body() -> (State, Vec<u32>, f64) {
+        let mut g = Grid::new([0.0; 3], [0.5e-3; 3], [16, 14, 10]);
+        g.boundary = [Boundary::Free; 3];
+        let mats = vec![library::graphite(), library::tungsten()];
+        let mut hydro = make(&mats, &g).unwrap();
+        let (lo, hi) = ([0.8e-3, 0.65e-3, 0.9e-3], [7.3e-3, 6.4e-3, 4.15e-3]);
+        let mut p = Particles::default();
+        for k in 0..g.n[2] {
+            for j in 0..g.n[1] {
+                for i in 0..g.n[0] {
+                    let c = [i, j, k];
+                    let span: [(f64, f64); 3] = std::array::from_fn(|a| ((c[a] as f64 * g.dx[a]).max(lo[a]), ((c[a] + 1) as f64 * g.dx[a]).min(hi[a])));
+                    if span.iter().any(|s| s.1 <= s.0) {
+                        continue;
+                    }
+                    let x = span.map(|s| 0.5 * (s.0 + s.1));
+                    let h = span.map(|s| s.1 - s.0);
+                    let m = usize::from((9..12).contains(&i) && (4..8).contains(&j) && (3..6).contains(&k));
+                    let r2 = (x[0] - 3.0e-3).powi(2) + (x[1] - 3.5e-3).powi(2) + (x[2] - 2.2e-3).powi(2);
+                    let t = 300.0 + 40.0 * (-r2 / (2.0 * 1.5e-3f64.powi(2))).exp();
+                    let rho = mats[m].density;
+                    let e = crate::solver::init::energy_for_temperature(&hydro.eos[m], rho, t);
+                    push(&mut p, &g, &hydro.eos, x, h, CellInit { body: 0, material: m as u16, rho, e_internal: e, u: [0.0; 3] }).unwrap();
+                }
+            }
+        }
+        let n = p.len();
+        p.strength = Some(StrengthFields { s: std::array::from_fn(|_| vec![0.0; n]), eps_p: vec![0.0; n] });
+        let vp = p.material.iter().map(|&m| mats[m as usize].damage.as_ref().map_or(0.0, |d| d.vp0)).collect();
+        p.damage = Some(DamageFields { vp, sigma_max: vec![0.0; n], fractured: vec![0; n] });
+        hydro.prepare(&g, &mut p);
+        // the graphite's longitudinal speed over the body's largest extent
+        let hook = StrengthHook::new(&mats).unwrap();
+        let i = (0..p.len()).find(|&i| p.material[i] == 0).unwrap();
+        let gm = hook.shear_modulus(0, p.rho[i], p.p[i], p.temperature[i]);
+        let c_l = (p.c[i] * p.c[i] + 4.0 * gm / (3.0 * p.rho[i])).sqrt();
+        let tau = default_damping_time(hi[0] - lo[0], c_l);
+        let cs = hydro.cell_start().to_vec();
+        (State::at_rest(g, mats, p), cs, tau)
+    }
+
+    /// Exact sums: the same bits in any order and grouping, exact where the f64 sum
+    /// rounds (1e16 + 1 − 1e16, subnormals, cancellation), NaN with a NaN term.
+    #[test]
+    fn exact_sums_are_order_free() {
+        let mut seed = 99u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let xs: Vec<f64> = (0..5000).map(|k| (rnd() - 0.5) * 10f64.powi((k % 40) as i32 - 20)).collect();
+        let sum = |v: &mut dyn Iterator<Item = &f64>| {
+            let mut s = ExactSum::default();
+            v.for_each(|&x| s.add(x));
+            s
+        };
+        let fwd = sum(&mut xs.iter());
+        let back = sum(&mut xs.iter().rev());
+        let (mut a, b) = (sum(&mut xs[..1234].iter()), sum(&mut xs[1234..].iter()));
+        a.merge(&b);
+        assert_eq!(fwd.value().to_bits(), back.value().to_bits());
+        assert_eq!(fwd, a);
+        assert_eq!(ExactSum::from_bytes(&fwd.to_bytes()), Some(fwd.clone()));
+        // against a compensated (Neumaier) sum, in ulps of the result
+        let (mut s, mut c) = (0.0f64, 0.0f64);
+        for &x in &xs {
+            let t = s + x;
+            c += if s.abs() >= x.abs() { (s - t) + x } else { (x - t) + s };
+            s = t;
+        }
+        assert!((fwd.value() - (s + c)).abs() <= 2.0 * f64::EPSILON * (s + c).abs(), "{} vs {}", fwd.value(), s + c);
+        let mut e = ExactSum::default();
+        for x in [1e16, 1.0, -1e16, 5e-324, 5e-324, -3.0, 0.25] {
+            e.add(x);
+        }
+        assert_eq!(e.value(), -1.75 + 1e-323);
+        let mut t = ExactSum::default();
+        t.add(5e-324);
+        t.add(5e-324);
+        assert_eq!(t.value(), 1e-323);
+        t.add(f64::MAX);
+        t.add(-f64::MAX);
+        assert_eq!(t.value(), 1e-323);
+        t.add(f64::NAN);
+        assert!(t.value().is_nan());
+        assert_eq!(ExactSum::default().value(), 0.0);
+    }
+
+    /// Every f64 field of a store, named.
+    fn fields(p: &Particles) -> Vec<(String, &Vec<f64>)> {
+        let mut v: Vec<(String, &Vec<f64>)> = Vec::new();
+        for a in 0..3 {
+            v.push((format!("x{a}"), &p.x[a]));
+            v.push((format!("h{a}"), &p.h[a]));
+            v.push((format!("u{a}"), &p.u[a]));
+        }
+        for (n, f) in [("mass", &p.mass), ("rho", &p.rho), ("e", &p.e), ("p", &p.p), ("c", &p.c), ("T", &p.temperature)] {
+            v.push((n.into(), f));
+        }
+        let s = p.strength.as_ref().unwrap();
+        for k in 0..6 {
+            v.push((format!("s{k}"), &s.s[k]));
+        }
+        v.push(("eps_p".into(), &s.eps_p));
+        let d = p.damage.as_ref().unwrap();
+        v.push(("vp".into(), &d.vp));
+        v.push(("sigma_max".into(), &d.sigma_max));
+        v
+    }
+
+    /// The relaxation on a distributed state (2 ranks cut along x, 4 ranks 2 × 2 × 1,
+    /// one step rejected on one rank only) against the one-rank relaxation, the state
+    /// gathered: the same steps, every particle field and every figure of the report bit
+    /// for bit (measured: 1022 steps, 1344 particles, all three cases; the sums are exact
+    /// and the own nodes' forces are the one-rank bits). With the rounded sums of before
+    /// (added per rank, then over the ranks) 2 ranks differed from one by 1.1e-7 of a
+    /// stress component's largest magnitude and by 1.3e-4 in the last Rayleigh frequency:
+    /// the adaptive damping amplifies round-off.
+    #[test]
+    fn distributed_relaxation_matches_one_rank() {
+        let (st0, cs, tau) = heated_body();
+        let q = QuasiStatic { damping_time: tau, tolerance: 1e-8, max_steps: 3000, max_retries: 8 };
+        for (ranks, dims, reject) in [(2, [2, 1, 1], None), (4, [2, 2, 1], None), (4, [2, 2, 1], Some(37))] {
+            let mut st1 = st0.clone();
+            let mut hydro = make(&st0.materials, &st0.grid).unwrap();
+            hydro.set_cache(cs.clone());
+            let mut damage = DamageStage::new(&st0.materials).unwrap();
+            let mut rej = Reject { at: reject.unwrap_or(0), on: reject.is_some(), calls: 0 };
+            let one = relax(&mut st1, &mut [&mut hydro, &mut damage, &mut rej], &q).unwrap();
+            let runs = on_ranks(ranks, |comm| {
+                let previous = crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
+                let mut ds = Distributed::for_run(&st0.grid, |g| make(&st0.materials, g)).unwrap().expect("a distributed state");
+                assert_eq!(ds.dims(), dims);
+                let mut st = st0.clone();
+                ds.scatter(&mut st, &cs);
+                let mut damage = DamageStage::new(&st.materials).unwrap();
+                let mut rej = Reject { at: reject.unwrap_or(0), on: reject.is_some() && comm.rank == ranks - 1, calls: 0 };
+                let r = relax_distributed(&mut st, &mut ds, &mut [&mut damage, &mut rej], &q).unwrap();
+                let (whole, _) = ds.gather(&mut st.particles, true).unwrap();
+                crate::parallel::set_world(previous);
+                (r, whole, st.boundary_energy_loss, rej.calls)
+            });
+            let (r, whole, loss, calls) = &runs[0];
+            assert!(one.converged && one.nodal, "{one:?}");
+            assert!(one.final_damping_time_s > q.damping_time, "the adaptive damping acted: {one:?}");
+            assert_eq!(*calls, rej.calls, "{ranks} ranks: runs of the other stages (a retry adds one)");
+            assert_eq!(r.steps, one.steps, "{ranks} ranks: steps");
+            assert_eq!(*loss, st1.boundary_energy_loss);
+            for (x, _, _, _) in &runs[1..] {
+                assert_eq!(format!("{x:?}").split("wall_s").next(), format!("{r:?}").split("wall_s").next(), "every rank gets the same report");
+            }
+            let worst_report = [
+                ("pseudo_time_s", r.pseudo_time_s, one.pseudo_time_s),
+                ("damped_energy_J", r.damped_energy_J, one.damped_energy_J),
+                ("damping_work_J", r.damping_work_J, one.damping_work_J),
+                ("final_damping_time_s", r.final_damping_time_s, one.final_damping_time_s),
+                ("final_ke_ratio", r.final_ke_ratio, one.final_ke_ratio),
+                ("final_force_ratio", r.final_force_ratio, one.final_force_ratio),
+                ("slowest_omega_rad_s", r.slowest_omega_rad_s, one.slowest_omega_rad_s),
+                ("residual_energy_J", r.residual_energy_J, one.residual_energy_J),
+                ("residual_stress_Pa", r.residual_stress_Pa, one.residual_stress_Pa),
+            ]
+            .into_iter()
+            .map(|(n, a, b)| {
+                assert_eq!(a.to_bits(), b.to_bits(), "{ranks} ranks: {n} {a:e} vs {b:e}");
+                (a - b).abs() / b.abs()
+            })
+            .fold(0.0f64, f64::max);
+            assert_eq!(whole.len(), st1.particles.len());
+            assert_eq!(whole.material, st1.particles.material);
+            let (mut worst, mut differ) = (0.0f64, 0usize);
+            for ((n, a), (_, b)) in fields(whole).into_iter().zip(fields(&st1.particles)) {
+                let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(f64::MIN_POSITIVE);
+                for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                    let d = (x - y).abs() / scale;
+                    assert_eq!(x.to_bits(), y.to_bits(), "{ranks} ranks: {n} of particle {i}: {x:e} vs {y:e} ({d:.1e})");
+                    worst = worst.max(d);
+                    differ += usize::from(x.to_bits() != y.to_bits());
+                }
+            }
+            eprintln!(
+                "distributed relaxation, {ranks} ranks {dims:?}{}: {} steps, {} particles; fields: largest difference {worst:.2e} of the field's largest magnitude, {differ} values not bit-identical; report: largest relative difference {worst_report:.2e} (damped {:.10e} J vs {:.10e} J); final damping time {:.4e} s of {:.4e} s",
+                if reject.is_some() { ", a step rejected on the last rank" } else { "" },
+                one.steps,
+                whole.len(),
+                r.damped_energy_J,
+                one.damped_energy_J,
+                one.final_damping_time_s,
+                q.damping_time
+            );
+        }
+    }
 }
