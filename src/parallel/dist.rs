@@ -20,6 +20,11 @@
 //! assembled from every rank's own cells, row by row. At the end of the phase (and for a
 //! checkpoint) the own particles are gathered in the one-rank particle order (by cell of
 //! the whole grid), with the per-cell ranges of the whole grid.
+//! The between-pulse relaxation can run on the distributed state too
+//! (`solver::relax::relax_distributed`: the rank's hydro with carried node velocities,
+//! `set_relaxation`, `relax_step`, the ghost nodes' velocities from their owners,
+//! `exchange_nodes`; exact sums over the own nodes and particles, `sum_exact`), with the
+//! one-rank result bit for bit.
 
 use super::block::{self, BlockHalo, Region};
 use super::slab::{copy_runs, Halo};
