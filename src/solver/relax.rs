@@ -72,12 +72,25 @@
 //! (less what left through the boundary): the damping's sum plus the node kinetic energy
 //! left at the end and the changes of M' as the particles move (`damping_work_J` is the
 //! damping's sum alone).
+//!
+//! Sums and ranks: every sum of the loop (forces, kinetic energies, the Rayleigh
+//! quotient's terms, the energies) is exact ([`ExactSum`]), so it does not depend on the
+//! order of its terms: the adaptive damping amplifies round-off (added in another order,
+//! the final stresses of the misaligned test body moved by 1e-7 of their largest
+//! magnitude). On a distributed state ([`relax_distributed`], `parallel::dist`) each rank
+//! relaxes its box: its hydro carries the velocities of its box's nodes, the ghost nodes'
+//! taken from their owners after every step (`Distributed::exchange_nodes`), the sums
+//! run over its own nodes and particles and are added over the ranks, and a step
+//! rejected on any rank is retried on every rank; the result is the one-rank relaxation
+//! bit for bit (test below, on x and x–y cuts and with a retry).
 
 use super::stage::{Stage, StageError, State};
 use crate::grid::Grid;
 use crate::hydro::{self, DeviatorUpdate, Nodes, SyncPtr, CHUNK};
+use crate::parallel::dist::{Distributed, Spread};
 use crate::particles::Particles;
 use rayon::prelude::*;
+use std::ops::Range;
 use std::time::Instant;
 
 /// Parameters of a relaxation (`[numerics] quasi_static`, `damping_time`,
@@ -166,26 +179,61 @@ pub struct NodeMomentum {
     /// Kinematic mass M' of the last step per node (kg; `hydro::node_velocities`).
     pub mass: Vec<f64>,
     /// Σ |F|² of the last step over the nodes with mass, wall-clipped components left
-    /// out (N²).
-    pub force2: f64,
+    /// out (N²). The sums are exact ([`ExactSum`]).
+    pub force2: ExactSum,
     /// Σ |F|²/M' of the last step over the same components (N²/kg = W/s).
-    pub force2_mass: f64,
+    pub force2_mass: ExactSum,
     /// Σ_p V_p ρ_p c_L,p² (J) and Σ_p V_p (m³) of the last step: the volume-mean P-wave
     /// modulus of the residual-stress estimate.
-    pub modulus_volume: [f64; 2],
+    pub modulus_volume: [ExactSum; 2],
     /// Σ_n u_n·(F_n − F_n^prev) over the carried velocities u and the forces of this
     /// and the last step (W; 0 on the first step): −Δt times the Rayleigh quotient's
     /// numerator u·K u of the velocity field (`rayleigh_omega2`).
-    pub work_change: f64,
+    pub work_change: ExactSum,
     /// Σ_n M'_n |u_n|² of the carried velocities with the last step's masses (kg m²/s²).
-    pub mu2: f64,
+    pub mu2: ExactSum,
     /// Stiffness row-sum bound per node (N/m; scratch of `stiffness_masses`).
     k: Vec<f64>,
     /// The last step's node forces (N).
     f_prev: Vec<[f64; 3]>,
+    /// On a rank of a distributed state (`count_own`): the cells and nodes of its box
+    /// that its sums count; None: every node and particle.
+    own: Option<Counted>,
+}
+
+/// The part of a rank's box the sums of [`NodeMomentum`] count.
+#[derive(Clone, Debug)]
+struct Counted {
+    /// Own cells, in the box grid's indices.
+    cells: [Range<usize>; 3],
+    /// Per node of the box grid: whether it is own.
+    nodes: Vec<bool>,
 }
 
 impl NodeMomentum {
+    /// Count only the own part of a rank's box grid `g` in the sums (`force2`,
+    /// `force2_mass`, `modulus_volume`, `work_change`, `mu2`, `kinetic`, `damp`): the
+    /// particles of the own cells `cells` (box grid indices) and the own nodes. A node
+    /// belongs to the rank whose own cell range [lo, hi) holds its index along every
+    /// axis, the top node plane of the whole grid to the last box (its `hi` is the box
+    /// grid's top), so every node of the whole grid is own on exactly one rank.
+    pub fn count_own(&mut self, g: &Grid, cells: [Range<usize>; 3]) {
+        let own_node = |a: usize, i: usize| cells[a].contains(&i) || (i == cells[a].end && cells[a].end == g.n[a]);
+        let mut nodes = Vec::with_capacity(g.nodes());
+        for k in 0..=g.n[2] {
+            for j in 0..=g.n[1] {
+                for i in 0..=g.n[0] {
+                    nodes.push(own_node(0, i) && own_node(1, j) && own_node(2, k));
+                }
+            }
+        }
+        self.own = Some(Counted { cells, nodes });
+    }
+    /// Whether node `j` is counted in the sums.
+    #[inline]
+    fn counts(&self, j: usize) -> bool {
+        self.own.as_ref().is_none_or(|o| o.nodes[j])
+    }
     /// After the mass and momentum scatter (periodic copies folded): the node momentum
     /// becomes M u of the carried velocities (nodes that had no mass start at rest).
     pub fn restore_momentum(&self, n: &mut Nodes) {
@@ -220,19 +268,35 @@ impl NodeMomentum {
             let gm = hook.map_or(0.0, |h| h.shear_modulus(parts.material[i], rho, parts.p[i], parts.temperature[i]));
             rho * parts.c[i] * parts.c[i] + 4.0 / 3.0 * gm.max(0.0)
         };
-        let mv: Vec<[f64; 2]> = (0..parts.len().div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
-                let mut a = [0.0; 2];
-                for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
-                    let v = parts.volume(i);
-                    a[0] += v * moduli(i);
-                    a[1] += v;
+        self.modulus_volume = match &self.own {
+            None => (0..parts.len().div_ceil(CHUNK))
+                .into_par_iter()
+                .map(|c| {
+                    let mut a = [ExactSum::default(), ExactSum::default()];
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(parts.len()) {
+                        let v = parts.volume(i);
+                        a[0].add(v * moduli(i));
+                        a[1].add(v);
+                    }
+                    a
+                })
+                .reduce(Default::default, merged),
+            Some(o) => {
+                // the particles of the own cells, row by row (the store is sorted by cell)
+                let mut a = [ExactSum::default(), ExactSum::default()];
+                for k in o.cells[2].clone() {
+                    for j in o.cells[1].clone() {
+                        let c = g.idx(o.cells[0].start, j, k);
+                        for i in cell_start[c] as usize..cell_start[c + o.cells[0].len()] as usize {
+                            let v = parts.volume(i);
+                            a[0].add(v * moduli(i));
+                            a[1].add(v);
+                        }
+                    }
                 }
                 a
-            })
-            .collect();
-        self.modulus_volume = mv.iter().fold([0.0; 2], |s, a| [s[0] + a[0], s[1] + a[1]]);
+            }
+        };
         hydro::for_each_layer_coloured(g, cell_start, |r| {
             for i in r {
                 let st = hydro::stencil_inv(g, &inv, [parts.x[0][i], parts.x[1][i], parts.x[2][i]]);
@@ -268,30 +332,27 @@ impl NodeMomentum {
     /// After the forces are final (`hydro::wall_clip_force`): keep the kinematic masses
     /// and the squared out-of-balance force.
     pub fn record_forces(&mut self, n: &Nodes) {
-        let (mut wc, mut mu2) = (0.0, 0.0);
+        let [mut wc, mut mu2] = [ExactSum::default(), ExactSum::default()];
         if self.u.len() == n.v.len() && self.f_prev.len() == n.v.len() {
-            let parts: Vec<(f64, f64)> = n
+            [wc, mu2] = n
                 .v
                 .par_chunks(CHUNK)
                 .zip(n.clip.par_chunks(CHUNK))
                 .zip(self.u.par_chunks(CHUNK).zip(self.f_prev.par_chunks(CHUNK)).zip(self.mass.par_chunks(CHUNK)))
-                .map(|((v, c), ((u, fp), m))| {
-                    let (mut w, mut k) = (0.0, 0.0);
-                    for i in 0..v.len() {
+                .enumerate()
+                .map(|(q, ((v, c), ((u, fp), m)))| {
+                    let mut s = [ExactSum::default(), ExactSum::default()];
+                    for i in (0..v.len()).filter(|&i| self.counts(q * CHUNK + i)) {
                         for a in 0..3 {
                             if v[i].m > 0.0 && c[i] & (1u8 << a) == 0 {
-                                w += u[i][a] * (v[i].f[a] - fp[i][a]);
+                                s[0].add(u[i][a] * (v[i].f[a] - fp[i][a]));
                             }
-                            k += m[i] * u[i][a] * u[i][a];
+                            s[1].add(m[i] * u[i][a] * u[i][a]);
                         }
                     }
-                    (w, k)
+                    s
                 })
-                .collect();
-            for (w, k) in parts {
-                wc += w;
-                mu2 += k;
-            }
+                .reduce(Default::default, merged);
         }
         self.work_change = wc;
         self.mu2 = mu2;
@@ -307,27 +368,26 @@ impl NodeMomentum {
                 *m = if nd.m > 0.0 { nd.mk } else { 0.0 };
             }
         });
-        let parts: Vec<(f64, f64)> = n
+        [self.force2, self.force2_mass] = n
             .v
             .par_chunks(CHUNK)
             .zip(n.clip.par_chunks(CHUNK))
-            .map(|(v, c)| {
-                let (mut s, mut sm) = (0.0, 0.0);
-                for (nd, &c) in v.iter().zip(c) {
-                    if nd.m > 0.0 {
+            .enumerate()
+            .map(|(q, (v, c))| {
+                let mut s = [ExactSum::default(), ExactSum::default()];
+                for (i, (nd, &c)) in v.iter().zip(c).enumerate() {
+                    if nd.m > 0.0 && self.counts(q * CHUNK + i) {
                         for a in 0..3 {
                             if c & (1u8 << a) == 0 {
-                                s += nd.f[a] * nd.f[a];
-                                sm += nd.f[a] * nd.f[a] / nd.mk;
+                                s[0].add(nd.f[a] * nd.f[a]);
+                                s[1].add(nd.f[a] * nd.f[a] / nd.mk);
                             }
                         }
                     }
                 }
-                (s, sm)
+                s
             })
-            .collect();
-        self.force2 = parts.iter().map(|p| p.0).sum();
-        self.force2_mass = parts.iter().map(|p| p.1).sum();
+            .reduce(Default::default, merged);
     }
     /// After `hydro::update_nodes`: keep u^{n+1} for the next step, and zero the kinetic
     /// power a·ū the main step would give the particles (the nodes carry the kinetic
@@ -348,28 +408,171 @@ impl NodeMomentum {
     /// Underwood's estimate of the lowest frequency for the adaptive damping (Underwood
     /// 1983, §5; he forms u·K u with the diagonal of K, here the full K acts).
     pub fn rayleigh_omega2(&self, dt: f64) -> Option<f64> {
-        let w2 = -self.work_change / (dt * self.mu2);
-        (self.mu2 > 0.0 && w2 > 0.0 && w2.is_finite()).then_some(w2)
+        rayleigh_omega2(self.work_change.value(), self.mu2.value(), dt)
     }
-    /// Σ ½ M' |u|² (J), summed in fixed chunks.
-    pub fn kinetic(&self) -> f64 {
-        let parts: Vec<f64> = self
-            .u
+    /// Σ ½ M' |u|² (J).
+    pub fn kinetic(&self) -> ExactSum {
+        self.u
             .par_chunks(CHUNK)
             .zip(self.mass.par_chunks(CHUNK))
-            .map(|(u, m)| u.iter().zip(m).map(|(u, m)| 0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2])).sum::<f64>())
-            .collect();
-        parts.iter().sum()
+            .enumerate()
+            .map(|(q, (u, m))| {
+                let mut s = ExactSum::default();
+                for (_, (u, m)) in u.iter().zip(m).enumerate().filter(|&(i, _)| self.counts(q * CHUNK + i)) {
+                    s.add(0.5 * m * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]));
+                }
+                s
+            })
+            .reduce(ExactSum::default, |mut a, b| {
+                a.merge(&b);
+                a
+            })
     }
-    /// u ← u f; returns the kinetic energy removed (J).
-    pub fn damp(&mut self, f: f64) -> f64 {
-        let before = self.kinetic();
+    /// u ← u f (the kinetic energy falls by the factor f²).
+    pub fn damp(&mut self, f: f64) {
         self.u.par_iter_mut().for_each(|u| {
             for x in u.iter_mut() {
                 *x *= f;
             }
         });
-        before * (1.0 - f * f)
+    }
+}
+
+/// Pairs of exact sums added.
+fn merged(mut a: [ExactSum; 2], b: [ExactSum; 2]) -> [ExactSum; 2] {
+    a[0].merge(&b[0]);
+    a[1].merge(&b[1]);
+    a
+}
+
+/// [`NodeMomentum::rayleigh_omega2`] of the sums `work_change` and `mu2` (over the ranks).
+fn rayleigh_omega2(work_change: f64, mu2: f64, dt: f64) -> Option<f64> {
+    let w2 = -work_change / (dt * mu2);
+    (mu2 > 0.0 && w2 > 0.0 && w2.is_finite()).then_some(w2)
+}
+
+/// Digits of [`ExactSum`]: 32-bit digits from 2^−1074 (the smallest subnormal) up past
+/// the largest f64 with the digits a 53-bit mantissa shifted by up to 31 bits spans.
+const EXACT_DIGITS: usize = 66;
+
+/// An exact sum of f64 values (a fixed-point superaccumulator): every term is added as the
+/// integer it is in units of 2^−1074, in 32-bit digits kept in i64 (carries deferred, so up
+/// to 2^31 terms), so the sum is the same integer whatever the order and grouping of the
+/// terms: over the chunks of a parallel pass, and over the ranks of a distributed state
+/// (`Distributed::sum_exact`). The relaxation's sums feed its adaptive damping, whose path
+/// is sensitive to round-off (a change of summation order moved the final stresses of
+/// the test below by 1e-7 of their largest magnitude): with exact sums a distributed
+/// relaxation gives the one-rank bits. `value` rounds the sum to an f64 (deterministic,
+/// within an ulp).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExactSum {
+    d: [i64; EXACT_DIGITS],
+    /// A NaN or infinite term (the sum is then NaN).
+    bad: bool,
+}
+
+impl Default for ExactSum {
+    fn default() -> Self {
+        ExactSum { d: [0; EXACT_DIGITS], bad: false }
+    }
+}
+
+impl ExactSum {
+    /// Add `x` exactly.
+    #[inline]
+    pub fn add(&mut self, x: f64) {
+        if x == 0.0 {
+            return;
+        }
+        if !x.is_finite() {
+            self.bad = true;
+            return;
+        }
+        let b = x.to_bits();
+        let e = ((b >> 52) & 0x7ff) as usize;
+        let frac = b & ((1u64 << 52) - 1);
+        // |x| = m 2^(s − 1074), s = max(e, 1) − 1
+        let (m, s) = if e == 0 { (frac, 0) } else { (frac | (1u64 << 52), e - 1) };
+        let (k, r) = (s / 32, s % 32);
+        let v = u128::from(m) << r;
+        let part = |q: u32| ((v >> q) & 0xffff_ffff) as i64;
+        if x > 0.0 {
+            self.d[k] += part(0);
+            self.d[k + 1] += part(32);
+            self.d[k + 2] += part(64);
+        } else {
+            self.d[k] -= part(0);
+            self.d[k + 1] -= part(32);
+            self.d[k + 2] -= part(64);
+        }
+    }
+    /// Add another sum exactly.
+    pub fn merge(&mut self, o: &ExactSum) {
+        for (a, b) in self.d.iter_mut().zip(&o.d) {
+            *a += b;
+        }
+        self.bad |= o.bad;
+    }
+    /// The digits with the carries propagated: each in [0, 2^32) but the top one, which
+    /// holds the sign.
+    fn normalised(&self) -> [i64; EXACT_DIGITS] {
+        let mut d = self.d;
+        for k in 0..EXACT_DIGITS - 1 {
+            let carry = d[k] >> 32;
+            d[k] -= carry << 32;
+            d[k + 1] += carry;
+        }
+        d
+    }
+    /// The sum rounded to an f64: the top 96 bits of its magnitude, rounded once more.
+    pub fn value(&self) -> f64 {
+        if self.bad {
+            return f64::NAN;
+        }
+        let mut d = self.normalised();
+        let negative = d[EXACT_DIGITS - 1] < 0;
+        if negative {
+            // two's complement of the digit string
+            let mut carry = 1i64;
+            for x in d.iter_mut() {
+                let v = (!*x & 0xffff_ffff) + carry;
+                *x = v & 0xffff_ffff;
+                carry = v >> 32;
+            }
+        }
+        let Some(h) = (0..EXACT_DIGITS).rev().find(|&k| d[k] != 0) else { return 0.0 };
+        let lo = h.saturating_sub(2);
+        let mut top = 0u128;
+        for k in (lo..=h).rev() {
+            top = (top << 32) | d[k] as u128;
+        }
+        // top × 2^(32 lo − 1074), scaled in two exact steps (no intermediate under- or
+        // overflow of the factors)
+        let e = 32 * lo as i32 - 1074;
+        let v = top as f64 * 2f64.powi(e / 2) * 2f64.powi(e - e / 2);
+        if negative {
+            -v
+        } else {
+            v
+        }
+    }
+    /// The digits as bytes (for a reduction over the ranks).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut b: Vec<u8> = self.d.iter().flat_map(|x| x.to_le_bytes()).collect();
+        b.push(u8::from(self.bad));
+        b
+    }
+    /// A sum from `to_bytes` (None when the length does not fit).
+    pub fn from_bytes(b: &[u8]) -> Option<ExactSum> {
+        if b.len() != 8 * EXACT_DIGITS + 1 {
+            return None;
+        }
+        let mut s = ExactSum::default();
+        for (x, c) in s.d.iter_mut().zip(b.chunks_exact(8)) {
+            *x = i64::from_le_bytes(c.try_into().ok()?);
+        }
+        s.bad = b[8 * EXACT_DIGITS] != 0;
+        Some(s)
     }
 }
 
@@ -377,9 +580,14 @@ impl NodeMomentum {
 /// out of the specific total energy `e` (so the internal energy is unchanged). Returns the
 /// energy removed (J), summed in particle order.
 pub fn damp(p: &mut Particles, dt: f64, tau: f64) -> f64 {
+    damp_counted(p, dt, tau, &|_| true).value()
+}
+
+/// [`damp`], the energy removed summed over the particles `counted` (own) only.
+fn damp_counted(p: &mut Particles, dt: f64, tau: f64, counted: &dyn Fn(usize) -> bool) -> ExactSum {
     let f = (-dt / tau).exp();
     let loss = 1.0 - f * f;
-    let mut removed = 0.0;
+    let mut removed = ExactSum::default();
     for i in 0..p.len() {
         let u2 = p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2);
         for a in 0..3 {
@@ -387,7 +595,9 @@ pub fn damp(p: &mut Particles, dt: f64, tau: f64) -> f64 {
         }
         let de = 0.5 * u2 * loss;
         p.e[i] -= de;
-        removed += p.mass[i] * de;
+        if counted(i) {
+            removed.add(p.mass[i] * de);
+        }
     }
     removed
 }
@@ -404,14 +614,137 @@ fn stop_particles(p: &mut Particles) {
     }
 }
 
-/// Σ ½ m u² (J).
-fn kinetic(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2))).sum()
+/// Σ over the particles `counted` of `term(i)`, exact.
+fn particle_sum(p: &Particles, counted: &dyn Fn(usize) -> bool, term: impl Fn(usize) -> f64) -> ExactSum {
+    let mut s = ExactSum::default();
+    for i in (0..p.len()).filter(|&i| counted(i)) {
+        s.add(term(i));
+    }
+    s
 }
 
-/// Σ m e (J), in particle order.
-fn total_energy(p: &Particles) -> f64 {
-    (0..p.len()).map(|i| p.mass[i] * p.e[i]).sum()
+/// Σ ½ m u² (J) over the particles `counted`.
+fn kinetic(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| 0.5 * p.mass[i] * (p.u[0][i].powi(2) + p.u[1][i].powi(2) + p.u[2][i].powi(2)))
+}
+
+/// Σ m e (J) over the particles `counted`.
+fn total_energy(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| p.mass[i] * p.e[i])
+}
+
+/// Σ m |e| (J) over the particles `counted`.
+fn energy_scale(p: &Particles, counted: &dyn Fn(usize) -> bool) -> ExactSum {
+    particle_sum(p, counted, |i| p.mass[i] * p.e[i].abs())
+}
+
+/// What the relaxation loop steps: the whole state with its stages ([`relax`]), or a
+/// rank's part of a distributed state ([`relax_distributed`]). Every sum the loop forms is
+/// the counted (own) part of the rank, then [`Relaxed::sum`] over the ranks.
+trait Relaxed {
+    /// The smallest dt limit of the stages (over the ranks; +∞ without one).
+    fn dt_limit(&self, st: &State) -> f64;
+    /// One step of every stage. A violation on any rank is one on every rank; an
+    /// accepted step leaves the ghost particles and ghost node velocities refreshed.
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError>;
+    /// Keep a copy of the store and the carried node velocities before a step.
+    fn save(&mut self, st: &State);
+    /// Put the copy back after a rejected step; the stages forget the particle order.
+    fn restore(&mut self, st: &mut State);
+    /// The carried node velocities (nodal dynamic relaxation).
+    fn carried(&mut self) -> Option<&mut NodeMomentum>;
+    /// Whether particle `i` of the store is counted in the sums (own).
+    fn counted(&self, i: usize) -> bool;
+    /// Sums of the ranks' parts, exact (so in any order the one-rank sums), as f64.
+    fn sum<const N: usize>(&self, v: [ExactSum; N]) -> [f64; N];
+}
+
+/// The whole state on one rank (or replicated) with its stages.
+struct Replicated<'a, 'b> {
+    stages: &'a mut [&'b mut dyn Stage],
+    backup: Particles,
+    node_backup: NodeMomentum,
+}
+
+impl Relaxed for Replicated<'_, '_> {
+    fn dt_limit(&self, st: &State) -> f64 {
+        self.stages.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min)
+    }
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
+        self.stages.iter_mut().try_for_each(|s| s.run(st, dt))
+    }
+    fn save(&mut self, st: &State) {
+        self.backup.clone_from(&st.particles);
+        if let Some(c) = carried(self.stages) {
+            self.node_backup.clone_from(c);
+        }
+    }
+    fn restore(&mut self, st: &mut State) {
+        st.particles.clone_from(&self.backup);
+        if let Some(c) = carried(self.stages) {
+            c.clone_from(&self.node_backup);
+        }
+        for s in self.stages.iter_mut() {
+            s.invalidate();
+        }
+    }
+    fn carried(&mut self) -> Option<&mut NodeMomentum> {
+        carried(self.stages)
+    }
+    fn counted(&self, _i: usize) -> bool {
+        true
+    }
+    fn sum<const N: usize>(&self, v: [ExactSum; N]) -> [f64; N] {
+        v.map(|s| s.value())
+    }
+}
+
+/// A rank's part of a distributed state: its hydro (`Distributed::relax_step`) and the
+/// other stages, which act per particle on its store.
+struct OnRanks<'a, 'b> {
+    ds: &'a mut Distributed,
+    others: &'a mut [&'b mut dyn Stage],
+    backup: Particles,
+    node_backup: NodeMomentum,
+}
+
+impl Relaxed for OnRanks<'_, '_> {
+    fn dt_limit(&self, st: &State) -> f64 {
+        // the hydro's limit is global; the others' over the rank's store, folded over the ranks
+        let others = self.others.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min);
+        self.ds.dt_limit(st).map_or(f64::INFINITY, |l| l.dt).min(self.ds.min(others))
+    }
+    fn step(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
+        self.ds.relax_step(st, self.others, dt)
+    }
+    fn save(&mut self, st: &State) {
+        self.backup.clone_from(&st.particles);
+        if let Some(c) = self.ds.carried_nodes() {
+            self.node_backup.clone_from(c);
+        }
+    }
+    fn restore(&mut self, st: &mut State) {
+        // the store of the last exchange back: its own particles are those the rank had
+        // then; the rank's hydro forgets its remap ranges, as one rank's does
+        st.particles.clone_from(&self.backup);
+        if let Some(c) = self.ds.carried_nodes() {
+            c.clone_from(&self.node_backup);
+        }
+        self.ds.invalidate();
+        for s in self.others.iter_mut() {
+            s.invalidate();
+        }
+    }
+    fn carried(&mut self) -> Option<&mut NodeMomentum> {
+        self.ds.carried_nodes()
+    }
+    fn counted(&self, i: usize) -> bool {
+        self.ds.is_own(i)
+    }
+    fn sum<const N: usize>(&self, mut v: [ExactSum; N]) -> [f64; N] {
+        self.ds.sum_exact(&mut v);
+        v.map(|s| s.value())
+    }
 }
 
 /// Relax `st` to equilibrium with `stages` (hydro with strength, then damage) under the
@@ -420,26 +753,68 @@ fn total_energy(p: &Particles) -> f64 {
 /// that could not be made good.
 pub fn relax(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic) -> Result<Relaxation, String> {
     let wall = Instant::now();
-    if !(q.damping_time > 0.0 && q.damping_time.is_finite()) {
-        return Err(format!("quasi-static relaxation: the damping time must be positive, got {:e} s", q.damping_time));
-    }
-    let e_scale: f64 = (0..st.particles.len()).map(|i| st.particles.mass[i] * st.particles.e[i].abs()).sum();
-    let (e_start, loss_start) = (total_energy(&st.particles), st.boundary_energy_loss);
+    check(q)?;
     let mut nodal = false;
     for s in stages.iter_mut() {
         s.set_pseudo_time(true);
         nodal |= s.carry_node_velocities(true);
     }
-    let mut out = Relaxation { damping_time_s: q.damping_time, nodal, ..Default::default() };
-    let r = relax_loop(st, stages, q, &mut out, e_scale);
-    for s in stages.iter_mut() {
+    let mut r = Replicated { stages, backup: Particles::default(), node_backup: NodeMomentum::default() };
+    let out = relax_with(st, &mut r, q, nodal, wall);
+    for s in r.stages.iter_mut() {
         s.set_pseudo_time(false);
         s.carry_node_velocities(false);
     }
-    r?;
+    out
+}
+
+/// [`relax`] on a distributed state (`parallel::dist`, between `scatter` and `gather`):
+/// the rank's hydro with carried node velocities on its box (its ghost node velocities
+/// refreshed from their owners after every step, `Distributed::exchange_nodes`) and
+/// `others` (the damage stage) on its store; every sum of the loop over the rank's own
+/// nodes and particles, added over the ranks in rank order, so that every rank takes the
+/// same decisions: the one-rank relaxation but for the round-off of those sums. Every
+/// rank gets the same report.
+pub fn relax_distributed(st: &mut State, ds: &mut Distributed, others: &mut [&mut dyn Stage], q: &QuasiStatic) -> Result<Relaxation, String> {
+    let wall = Instant::now();
+    check(q)?;
+    if !ds.active {
+        return Err("quasi-static relaxation: the state is not distributed".into());
+    }
+    let mut nodal = ds.set_relaxation(true);
+    for s in others.iter_mut() {
+        s.set_pseudo_time(true);
+        nodal |= s.carry_node_velocities(true);
+    }
+    let mut r = OnRanks { ds, others, backup: Particles::default(), node_backup: NodeMomentum::default() };
+    let out = relax_with(st, &mut r, q, nodal, wall);
+    r.ds.set_relaxation(false);
+    for s in r.others.iter_mut() {
+        s.set_pseudo_time(false);
+        s.carry_node_velocities(false);
+    }
+    out
+}
+
+/// The damping time must be positive.
+fn check(q: &QuasiStatic) -> Result<(), String> {
+    if !(q.damping_time > 0.0 && q.damping_time.is_finite()) {
+        return Err(format!("quasi-static relaxation: the damping time must be positive, got {:e} s", q.damping_time));
+    }
+    Ok(())
+}
+
+/// The relaxation of [`relax`] on what `r` steps, its stages' modes set (`nodal`: the node
+/// velocities are carried).
+fn relax_with<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, nodal: bool, wall: Instant) -> Result<Relaxation, String> {
+    let [e_scale, e_start] = r.sum([energy_scale(&st.particles, &|i| r.counted(i)), total_energy(&st.particles, &|i| r.counted(i))]);
+    let loss_start = st.boundary_energy_loss;
+    let mut out = Relaxation { damping_time_s: q.damping_time, nodal, ..Default::default() };
+    relax_loop(st, r, q, &mut out, e_scale)?;
     if nodal {
         // the node kinetic energy left is dropped with the carried velocities
-        out.damped_energy_J = e_start - total_energy(&st.particles) - (st.boundary_energy_loss - loss_start);
+        let [e_end] = r.sum([total_energy(&st.particles, &|i| r.counted(i))]);
+        out.damped_energy_J = e_start - e_end - (st.boundary_energy_loss - loss_start);
     } else {
         out.damped_energy_J = out.damping_work_J;
     }
@@ -453,10 +828,12 @@ fn carried<'a>(stages: &'a mut [&mut dyn Stage]) -> Option<&'a mut NodeMomentum>
 }
 
 /// The damped steps of [`relax`] until equilibrium or the step cap.
-fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
-    let mut backup = st.particles.clone();
-    let mut node_backup = NodeMomentum::default();
-    let (mut ke, mut ke_peak) = (if out.nodal { 0.0 } else { kinetic(&st.particles) }, 0.0f64);
+fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
+    let mut ke = 0.0;
+    if !out.nodal {
+        [ke] = r.sum([kinetic(&st.particles, &|i| r.counted(i))]);
+    }
+    let mut ke_peak = 0.0f64;
     let (mut force, mut force_peak) = (0.0f64, 0.0f64);
     let force_tol = q.tolerance.sqrt();
     let (mut tau, mut dt_prev) = (q.damping_time, 0.0);
@@ -473,19 +850,15 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
         if out.steps >= q.max_steps {
             break;
         }
-        let mut dt = stages.iter().filter_map(|s| s.dt_limit(st)).map(|l| l.dt).fold(f64::INFINITY, f64::min);
+        let mut dt = r.dt_limit(st);
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(format!("quasi-static relaxation: no admissible time step (dt = {dt:e} s) after {} steps", out.steps));
         }
-        backup.clone_from(&st.particles);
-        if let Some(c) = carried(stages) {
-            node_backup.clone_from(c);
-        }
+        r.save(st);
         let loss_before = st.boundary_energy_loss;
         let mut tries = 0;
         loop {
-            let r = stages.iter_mut().try_for_each(|s| s.run(st, dt));
-            match r {
+            match r.step(st, dt) {
                 Ok(()) => break,
                 Err(StageError::Fatal(m)) => return Err(m),
                 Err(v @ StageError::Violation { .. }) => {
@@ -493,50 +866,302 @@ fn relax_loop(st: &mut State, stages: &mut [&mut dyn Stage], q: &QuasiStatic, ou
                     if tries > q.max_retries {
                         return Err(format!("quasi-static relaxation: step {} rejected {tries} times (dt down to {dt:.3e} s): {v}", out.steps));
                     }
-                    st.particles.clone_from(&backup);
+                    r.restore(st);
                     st.boundary_energy_loss = loss_before;
-                    if let Some(c) = carried(stages) {
-                        c.clone_from(&node_backup);
-                    }
-                    for s in stages.iter_mut() {
-                        s.invalidate();
-                    }
                     dt *= 0.5;
                 }
             }
         }
-        if let Some(c) = carried(stages) {
+        if let Some(c) = r.carried() {
             if out.steps == 0 {
                 stop_particles(&mut st.particles);
             }
             // adaptive damping: critical for the slowest mode the velocity shows, never
             // heavier than the default
-            if let Some(w2) = c.rayleigh_omega2(dt_prev) {
+            let v = [c.work_change.clone(), c.mu2.clone()];
+            let [work_change, mu2] = r.sum(v);
+            if let Some(w2) = rayleigh_omega2(work_change, mu2, dt_prev) {
                 w2_seen = w2;
                 tau = (0.5 / w2.sqrt()).clamp(q.damping_time, ADAPTIVE_DAMPING_CAP * q.damping_time);
             }
-            out.damping_work_J += c.damp((-dt / tau).exp());
-            ke = c.kinetic();
-            force = c.force2.sqrt();
+            let f = (-dt / tau).exp();
+            let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
+            let (before, f2) = (c.kinetic(), c.force2.clone());
+            let [before, f2] = r.sum([before, f2]);
+            let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
+            c.damp(f);
+            let after = c.kinetic();
+            [ke] = r.sum([after]);
+            out.damping_work_J += before * (1.0 - f * f);
+            force = f2.sqrt();
         } else {
-            out.damping_work_J += damp(&mut st.particles, dt, q.damping_time);
-            ke = kinetic(&st.particles);
+            let removed = damp_counted(&mut st.particles, dt, q.damping_time, &|i| r.counted(i));
+            let [removed, k] = r.sum([removed, kinetic(&st.particles, &|i| r.counted(i))]);
+            out.damping_work_J += removed;
+            ke = k;
         }
         out.pseudo_time_s += dt;
         out.steps += 1;
         dt_prev = dt;
     }
     out.final_damping_time_s = tau;
-    if let Some(c) = carried(stages) {
+    if let Some(c) = r.carried() {
+        let v = [c.force2_mass.clone(), c.modulus_volume[0].clone(), c.modulus_volume[1].clone()];
+        let [force2_mass, mv, vol] = r.sum(v);
         out.slowest_omega_rad_s = w2_seen.sqrt();
-        let strain = if w2_seen > 0.0 { 0.5 * c.force2_mass / w2_seen } else { 0.0 };
+        let strain = if w2_seen > 0.0 { 0.5 * force2_mass / w2_seen } else { 0.0 };
         out.residual_energy_J = ke + strain;
-        let [mv, v] = c.modulus_volume;
-        if v > 0.0 {
-            out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / v) / v).sqrt();
+        if vol > 0.0 {
+            out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / vol) / vol).sqrt();
         }
     }
     out.final_ke_ratio = if ke_peak > 0.0 { ke / ke_peak } else { 0.0 };
     out.final_force_ratio = if force_peak > 0.0 { force / force_peak } else { 0.0 };
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Boundary;
+    use crate::hydro::{HydroParams, HydroStage};
+    use crate::material::{library, Material};
+    use crate::parallel::conduction::tests::{on_ranks, ThreadComm};
+    use crate::particles::init::{push, CellInit};
+    use crate::particles::{DamageFields, StrengthFields};
+    use crate::solver::stage::DtLimit;
+    use crate::solver::stages::{DamageStage, StrengthHook, Q_EXPANSION_SOLID};
+    use std::rc::Rc;
+
+    /// A stage that rejects its `at`-th run (counted from 1) when `on`: a violation on
+    /// some ranks only.
+    struct Reject {
+        at: usize,
+        on: bool,
+        calls: usize,
+    }
+
+    impl Stage for Reject {
+        fn name(&self) -> &'static str {
+            "reject"
+        }
+        fn reads(&self) -> &'static [crate::solver::stage::FieldId] {
+            &[]
+        }
+        fn writes(&self) -> &'static [crate::solver::stage::FieldId] {
+            &[]
+        }
+        fn dt_limit(&self, _state: &State) -> Option<DtLimit> {
+            None
+        }
+        fn run(&mut self, state: &mut State, _dt: f64) -> Result<(), StageError> {
+            self.calls += 1;
+            if self.on && self.calls == self.at {
+                return Err(StageError::Violation { what: "test rejection".into(), particle: 0, cell: None, time: state.time, state: String::new() });
+            }
+            Ok(())
+        }
+    }
+
+    fn make(mats: &[Material], g: &Grid) -> Result<HydroStage, String> {
+        Ok(HydroStage::new(g, mats, HydroParams { q_exp: Q_EXPANSION_SOLID, ..HydroParams::default() })?.with_deviator(Box::new(StrengthHook::new(mats)?)))
+    }
+
+    /// A free graphite box with faces 0.1–0.7 of a cell off the cell faces (partial-cell
+    /// particles at its faces, 0.5 mm cells) and a tungsten insert of whole cells, heated
+    /// to 300 K + 40 K exp(−r²/2σ²) (σ 1.5 mm, off-centre), with strength and damage
+    /// fields: the particles sorted by the whole grid's first remap, its cell ranges, and
+    /// the body's damping time.
+    fn heated_body() -> (State, Vec<u32>, f64) {
+        let mut g = Grid::new([0.0; 3], [0.5e-3; 3], [16, 14, 10]);
+        g.boundary = [Boundary::Free; 3];
+        let mats = vec![library::graphite(), library::tungsten()];
+        let mut hydro = make(&mats, &g).unwrap();
+        let (lo, hi) = ([0.8e-3, 0.65e-3, 0.9e-3], [7.3e-3, 6.4e-3, 4.15e-3]);
+        let mut p = Particles::default();
+        for k in 0..g.n[2] {
+            for j in 0..g.n[1] {
+                for i in 0..g.n[0] {
+                    let c = [i, j, k];
+                    let span: [(f64, f64); 3] = std::array::from_fn(|a| ((c[a] as f64 * g.dx[a]).max(lo[a]), ((c[a] + 1) as f64 * g.dx[a]).min(hi[a])));
+                    if span.iter().any(|s| s.1 <= s.0) {
+                        continue;
+                    }
+                    let x = span.map(|s| 0.5 * (s.0 + s.1));
+                    let h = span.map(|s| s.1 - s.0);
+                    let m = usize::from((9..12).contains(&i) && (4..8).contains(&j) && (3..6).contains(&k));
+                    let r2 = (x[0] - 3.0e-3).powi(2) + (x[1] - 3.5e-3).powi(2) + (x[2] - 2.2e-3).powi(2);
+                    let t = 300.0 + 40.0 * (-r2 / (2.0 * 1.5e-3f64.powi(2))).exp();
+                    let rho = mats[m].density;
+                    let e = crate::solver::init::energy_for_temperature(&hydro.eos[m], rho, t);
+                    push(&mut p, &g, &hydro.eos, x, h, CellInit { body: 0, material: m as u16, rho, e_internal: e, u: [0.0; 3] }).unwrap();
+                }
+            }
+        }
+        let n = p.len();
+        p.strength = Some(StrengthFields { s: std::array::from_fn(|_| vec![0.0; n]), eps_p: vec![0.0; n] });
+        let vp = p.material.iter().map(|&m| mats[m as usize].damage.as_ref().map_or(0.0, |d| d.vp0)).collect();
+        p.damage = Some(DamageFields { vp, sigma_max: vec![0.0; n], fractured: vec![0; n] });
+        hydro.prepare(&g, &mut p);
+        // the graphite's longitudinal speed over the body's largest extent
+        let hook = StrengthHook::new(&mats).unwrap();
+        let i = (0..p.len()).find(|&i| p.material[i] == 0).unwrap();
+        let gm = hook.shear_modulus(0, p.rho[i], p.p[i], p.temperature[i]);
+        let c_l = (p.c[i] * p.c[i] + 4.0 * gm / (3.0 * p.rho[i])).sqrt();
+        let tau = default_damping_time(hi[0] - lo[0], c_l);
+        let cs = hydro.cell_start().to_vec();
+        (State::at_rest(g, mats, p), cs, tau)
+    }
+
+    /// Exact sums: the same bits in any order and grouping, exact where the f64 sum
+    /// rounds (1e16 + 1 − 1e16, subnormals, cancellation), NaN with a NaN term.
+    #[test]
+    fn exact_sums_are_order_free() {
+        let mut seed = 99u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let xs: Vec<f64> = (0..5000).map(|k| (rnd() - 0.5) * 10f64.powi((k % 40) as i32 - 20)).collect();
+        let sum = |v: &mut dyn Iterator<Item = &f64>| {
+            let mut s = ExactSum::default();
+            v.for_each(|&x| s.add(x));
+            s
+        };
+        let fwd = sum(&mut xs.iter());
+        let back = sum(&mut xs.iter().rev());
+        let (mut a, b) = (sum(&mut xs[..1234].iter()), sum(&mut xs[1234..].iter()));
+        a.merge(&b);
+        assert_eq!(fwd.value().to_bits(), back.value().to_bits());
+        assert_eq!(fwd, a);
+        assert_eq!(ExactSum::from_bytes(&fwd.to_bytes()), Some(fwd.clone()));
+        // against a compensated (Neumaier) sum, in ulps of the result
+        let (mut s, mut c) = (0.0f64, 0.0f64);
+        for &x in &xs {
+            let t = s + x;
+            c += if s.abs() >= x.abs() { (s - t) + x } else { (x - t) + s };
+            s = t;
+        }
+        assert!((fwd.value() - (s + c)).abs() <= 2.0 * f64::EPSILON * (s + c).abs(), "{} vs {}", fwd.value(), s + c);
+        let mut e = ExactSum::default();
+        for x in [1e16, 1.0, -1e16, 5e-324, 5e-324, -3.0, 0.25] {
+            e.add(x);
+        }
+        assert_eq!(e.value(), -1.75 + 1e-323);
+        let mut t = ExactSum::default();
+        t.add(5e-324);
+        t.add(5e-324);
+        assert_eq!(t.value(), 1e-323);
+        t.add(f64::MAX);
+        t.add(-f64::MAX);
+        assert_eq!(t.value(), 1e-323);
+        t.add(f64::NAN);
+        assert!(t.value().is_nan());
+        assert_eq!(ExactSum::default().value(), 0.0);
+    }
+
+    /// Every f64 field of a store, named.
+    fn fields(p: &Particles) -> Vec<(String, &Vec<f64>)> {
+        let mut v: Vec<(String, &Vec<f64>)> = Vec::new();
+        for a in 0..3 {
+            v.push((format!("x{a}"), &p.x[a]));
+            v.push((format!("h{a}"), &p.h[a]));
+            v.push((format!("u{a}"), &p.u[a]));
+        }
+        for (n, f) in [("mass", &p.mass), ("rho", &p.rho), ("e", &p.e), ("p", &p.p), ("c", &p.c), ("T", &p.temperature)] {
+            v.push((n.into(), f));
+        }
+        let s = p.strength.as_ref().unwrap();
+        for k in 0..6 {
+            v.push((format!("s{k}"), &s.s[k]));
+        }
+        v.push(("eps_p".into(), &s.eps_p));
+        let d = p.damage.as_ref().unwrap();
+        v.push(("vp".into(), &d.vp));
+        v.push(("sigma_max".into(), &d.sigma_max));
+        v
+    }
+
+    /// The relaxation on a distributed state (2 ranks cut along x, 4 ranks 2 × 2 × 1,
+    /// one step rejected on one rank only) against the one-rank relaxation, the state
+    /// gathered: the same steps, every particle field and every figure of the report bit
+    /// for bit (measured: 1022 steps, 1344 particles, all three cases; the sums are exact
+    /// and the own nodes' forces are the one-rank bits). With the rounded sums of before
+    /// (added per rank, then over the ranks) 2 ranks differed from one by 1.1e-7 of a
+    /// stress component's largest magnitude and by 1.3e-4 in the last Rayleigh frequency:
+    /// the adaptive damping amplifies round-off.
+    #[test]
+    fn distributed_relaxation_matches_one_rank() {
+        let (st0, cs, tau) = heated_body();
+        let q = QuasiStatic { damping_time: tau, tolerance: 1e-8, max_steps: 3000, max_retries: 8 };
+        for (ranks, dims, reject) in [(2, [2, 1, 1], None), (4, [2, 2, 1], None), (4, [2, 2, 1], Some(37))] {
+            let mut st1 = st0.clone();
+            let mut hydro = make(&st0.materials, &st0.grid).unwrap();
+            hydro.set_cache(cs.clone());
+            let mut damage = DamageStage::new(&st0.materials).unwrap();
+            let mut rej = Reject { at: reject.unwrap_or(0), on: reject.is_some(), calls: 0 };
+            let one = relax(&mut st1, &mut [&mut hydro, &mut damage, &mut rej], &q).unwrap();
+            let runs = on_ranks(ranks, |comm| {
+                let previous = crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
+                let mut ds = Distributed::for_run(&st0.grid, |g| make(&st0.materials, g)).unwrap().expect("a distributed state");
+                assert_eq!(ds.dims(), dims);
+                let mut st = st0.clone();
+                ds.scatter(&mut st, &cs);
+                let mut damage = DamageStage::new(&st.materials).unwrap();
+                let mut rej = Reject { at: reject.unwrap_or(0), on: reject.is_some() && comm.rank == ranks - 1, calls: 0 };
+                let r = relax_distributed(&mut st, &mut ds, &mut [&mut damage, &mut rej], &q).unwrap();
+                let (whole, _) = ds.gather(&mut st.particles, true).unwrap();
+                crate::parallel::set_world(previous);
+                (r, whole, st.boundary_energy_loss, rej.calls)
+            });
+            let (r, whole, loss, calls) = &runs[0];
+            assert!(one.converged && one.nodal, "{one:?}");
+            assert!(one.final_damping_time_s > q.damping_time, "the adaptive damping acted: {one:?}");
+            assert_eq!(*calls, rej.calls, "{ranks} ranks: runs of the other stages (a retry adds one)");
+            assert_eq!(r.steps, one.steps, "{ranks} ranks: steps");
+            assert_eq!(*loss, st1.boundary_energy_loss);
+            for (x, _, _, _) in &runs[1..] {
+                assert_eq!(format!("{x:?}").split("wall_s").next(), format!("{r:?}").split("wall_s").next(), "every rank gets the same report");
+            }
+            let worst_report = [
+                ("pseudo_time_s", r.pseudo_time_s, one.pseudo_time_s),
+                ("damped_energy_J", r.damped_energy_J, one.damped_energy_J),
+                ("damping_work_J", r.damping_work_J, one.damping_work_J),
+                ("final_damping_time_s", r.final_damping_time_s, one.final_damping_time_s),
+                ("final_ke_ratio", r.final_ke_ratio, one.final_ke_ratio),
+                ("final_force_ratio", r.final_force_ratio, one.final_force_ratio),
+                ("slowest_omega_rad_s", r.slowest_omega_rad_s, one.slowest_omega_rad_s),
+                ("residual_energy_J", r.residual_energy_J, one.residual_energy_J),
+                ("residual_stress_Pa", r.residual_stress_Pa, one.residual_stress_Pa),
+            ]
+            .into_iter()
+            .map(|(n, a, b)| {
+                assert_eq!(a.to_bits(), b.to_bits(), "{ranks} ranks: {n} {a:e} vs {b:e}");
+                (a - b).abs() / b.abs()
+            })
+            .fold(0.0f64, f64::max);
+            assert_eq!(whole.len(), st1.particles.len());
+            assert_eq!(whole.material, st1.particles.material);
+            let (mut worst, mut differ) = (0.0f64, 0usize);
+            for ((n, a), (_, b)) in fields(whole).into_iter().zip(fields(&st1.particles)) {
+                let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(f64::MIN_POSITIVE);
+                for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                    let d = (x - y).abs() / scale;
+                    assert_eq!(x.to_bits(), y.to_bits(), "{ranks} ranks: {n} of particle {i}: {x:e} vs {y:e} ({d:.1e})");
+                    worst = worst.max(d);
+                    differ += usize::from(x.to_bits() != y.to_bits());
+                }
+            }
+            eprintln!(
+                "distributed relaxation, {ranks} ranks {dims:?}{}: {} steps, {} particles; fields: largest difference {worst:.2e} of the field's largest magnitude, {differ} values not bit-identical; report: largest relative difference {worst_report:.2e} (damped {:.10e} J vs {:.10e} J); final damping time {:.4e} s of {:.4e} s",
+                if reject.is_some() { ", a step rejected on the last rank" } else { "" },
+                one.steps,
+                whole.len(),
+                r.damped_energy_J,
+                one.damped_energy_J,
+                one.final_damping_time_s,
+                q.damping_time
+            );
+        }
+    }
 }
