@@ -17,14 +17,16 @@
 //! the boundary losses) are the ranks' own-particle sums added in rank order — the same
 //! terms as on one rank in another order, so they differ from it at round-off (documented
 //! in docs/mpi.md); cell fields (the matter the rays see, peak maps, snapshots) are
-//! assembled from every rank's own cells, row by row. At the end of the phase (and for a
-//! checkpoint) the own particles are gathered in the one-rank particle order (by cell of
-//! the whole grid), with the per-cell ranges of the whole grid.
-//! The between-pulse relaxation can run on the distributed state too
-//! (`solver::relax::relax_distributed`: the rank's hydro with carried node velocities,
-//! `set_relaxation`, `relax_step`, the ghost nodes' velocities from their owners,
-//! `exchange_nodes`; exact sums over the own nodes and particles, `sum_exact`), with the
-//! one-rank result bit for bit.
+//! assembled from every rank's own cells, row by row. The state stays distributed across
+//! the pulses; at the end of the run (and for a checkpoint) the own particles are
+//! gathered onto rank 0 in the one-rank particle order (by cell of the whole grid), with
+//! the per-cell ranges of the whole grid (`gather_root`).
+//! Between pulses the cooling runs on the rank's box grid (`solver::stages::ThermalStage::
+//! cool_distributed`, the cells' increments to the ghost cells by `exchange_cells`) and
+//! the relaxation too (`solver::relax::relax_distributed`: the rank's hydro with carried
+//! node velocities, `set_relaxation`, `relax_step`, the ghost nodes' velocities from their
+//! owners, `exchange_nodes`; exact sums over the own nodes and particles, `sum_exact`),
+//! with the one-rank result bit for bit.
 
 use super::block::{self, BlockHalo, Region};
 use super::slab::{copy_runs, Halo};
@@ -771,7 +773,7 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
             s += &format!("#     instead {} x {} x {}: {:.3} MiB sent per step in all, {:.3} MiB by the busiest rank; {} ghost cells\n", d[0], d[1], d[2], mib(t.iter().sum()), mib(t.iter().copied().max().unwrap_or(0)), block::total_ghost_cells(grid, d));
         }
     }
-    s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); gathered on every rank at the end of each dynamic phase (streamed: one rank's particles at a time) and for checkpoints; between pulses (relaxation, thermal) the state is replicated\n";
+    s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); kept distributed across the pulses (between them the relaxation and the cooling run on the boxes); gathered onto rank 0 at the end of the run and for checkpoints (streamed: one rank's particles at a time)\n";
     s += if dims[0] * dims[1] > 1 {
         "#     the conduction runs on the same blocks (parallel::block_conduction: a partitioned sweep along every cut axis); its temperature field is gathered whole on every rank after each step\n"
     } else {

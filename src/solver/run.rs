@@ -843,10 +843,8 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if let Some(th) = thermal.as_mut() {
                 let dur = t_next - st.time;
                 match dist.as_mut().filter(|d| d.active) {
-                    Some(ds) => {
-                        th.cool_distributed(&mut st, ds, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?;
-                        ds.exchange(&mut st)?;
-                    }
+                    // the ghost copies are refreshed from their owners at its end
+                    Some(ds) => th.cool_distributed(&mut st, ds, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
                     None => th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
                 }
             }
