@@ -153,6 +153,12 @@ pub struct PulsePeaks {
     /// The quasi-static relaxation after the pulse's cooling, if one ran.
     #[serde(default)]
     pub relaxation: Option<super::relax::Relaxation>,
+    /// Implicit steps of the cooling to the next pulse (0: none ran), and how many of
+    /// them were halved by the step control (`stages::ThermalStage::step_on`).
+    #[serde(default)]
+    pub cooling_steps: usize,
+    #[serde(default)]
+    pub cooling_halvings: usize,
 }
 
 /// Global peaks for verdict.json.

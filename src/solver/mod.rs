@@ -95,6 +95,9 @@ pub fn verdict_doc(
                     m.insert("dynamic".into(), p.dynamic.into());
                     m.insert("end_mean_temperature_K".into(), p.end_mean_temperature_K.into());
                     m.insert("residual_von_mises_Pa".into(), p.residual_von_mises_Pa.into());
+                    if p.cooling_steps > 0 {
+                        m.insert("cooling".into(), serde_json::json!({ "steps": p.cooling_steps, "halved": p.cooling_halvings }));
+                    }
                     if let Some(r) = &p.relaxation {
                         m.insert("relaxation".into(), serde_json::to_value(r).unwrap_or_default());
                     }

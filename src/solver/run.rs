@@ -842,11 +842,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             let t_next = t_pulse + period;
             if let Some(th) = thermal.as_mut() {
                 let dur = t_next - st.time;
-                match dist.as_mut().filter(|d| d.active) {
+                let before = th.halvings;
+                book.pulse.cooling_steps = match dist.as_mut().filter(|d| d.active) {
                     // the ghost copies are refreshed from their owners at its end
                     Some(ds) => th.cool_distributed(&mut st, ds, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
                     None => th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
-                }
+                };
+                book.pulse.cooling_halvings = th.halvings - before;
             }
             st.time = t_next;
             if plan.hydro {

@@ -140,9 +140,33 @@ pub struct ThermalStage {
     /// between grid and particles (a tabulated caloric curve would differ by its
     /// tabulation error, ~1e-6 of the energy moved).
     props: Vec<crate::thermal::ThermalProps>,
+    /// The lowest and highest temperature a boundary imposes (K: the fixed temperature,
+    /// the ambient of convective and radiative faces and surfaces); None if every boundary
+    /// is insulated. With the old field's extremes they bound the new field (the maximum
+    /// principle of conduction without sources).
+    env: Option<[f64; 2]>,
+    /// Steps halved since the stage was built (a conduction failure or a new field out of
+    /// the old field's and the boundaries' bounds); see [`ThermalStage::step_on`].
+    pub halvings: usize,
 }
 
+/// Times a thermal step is halved, recursively, before it fails: 2⁸ = 256 sub-steps.
+const MAX_HALVINGS: usize = 8;
+
+/// Tolerance of the maximum-principle check, relative to the temperature range it bounds:
+/// Crank–Nicolson's small overshoots at a steep front pass, a factorisation error that
+/// hands a low-capacity cell its neighbour's increment does not.
+const BOUND_TOLERANCE: f64 = 0.01;
+
 impl ThermalStage {
+    /// The stage of conductor `cond` run with `params` (its boundaries bound the field).
+    pub fn with(cond: crate::parallel::conduction::Conductor, props: Vec<crate::thermal::ThermalProps>, params: &crate::thermal::adi::ThermalParams) -> ThermalStage {
+        use crate::thermal::adi::BoundaryCondition;
+        let amb: Vec<f64> = params.domain.iter().chain(std::iter::once(&params.surface)).filter(|b| **b != BoundaryCondition::Insulated).map(|b| b.ambient()).collect();
+        let env = (!amb.is_empty()).then(|| [amb.iter().cloned().fold(f64::INFINITY, f64::min), amb.iter().cloned().fold(f64::NEG_INFINITY, f64::max)]);
+        ThermalStage { cond, props, env, halvings: 0 }
+    }
+
     pub fn new(s: &Scene) -> Result<ThermalStage, String> {
         use crate::thermal::adi::{BoundaryCondition, ThermalParams};
         let bc = match &s.target.thermal {
@@ -151,32 +175,37 @@ impl ThermalStage {
             ThermalBoundary::Convective { h, ambient } => BoundaryCondition::Convective { h: *h, t_inf: *ambient },
             ThermalBoundary::Radiative { emissivity, ambient } => BoundaryCondition::Radiative { emissivity: *emissivity, t_inf: *ambient },
         };
-        let cond = crate::parallel::conduction::Conductor::new(&*crate::parallel::world(), &s.target.domain.grid(), ThermalParams::uniform(bc))?;
-        Ok(ThermalStage { cond, props: crate::thermal::ThermalProps::all(&s.target.materials)? })
+        let params = ThermalParams::uniform(bc);
+        let cond = crate::parallel::conduction::Conductor::new(&*crate::parallel::world(), &s.target.domain.grid(), params.clone())?;
+        Ok(ThermalStage::with(cond, crate::thermal::ThermalProps::all(&s.target.materials)?, &params))
     }
 
     /// Conduct for `duration` in `steps` implicit steps growing geometrically (ratio 1.5),
     /// so the steep gradients just after a pulse get short steps.
-    pub fn cool(&mut self, st: &mut State, duration: f64, steps: usize) -> Result<(), StageError> {
+    /// Returns the steps taken (more than `steps` where steps were halved).
+    pub fn cool(&mut self, st: &mut State, duration: f64, steps: usize) -> Result<usize, StageError> {
+        let g = st.grid.clone();
+        let mut taken = 0;
         for dt in cooling_steps(duration, steps) {
-            self.run(st, dt)?;
+            taken += self.step_on(&g, st, dt, None)?;
         }
-        Ok(())
+        Ok(taken)
     }
 
     /// [`ThermalStage::cool`] on a distributed state (`parallel::dist`): the same steps,
     /// each [`ThermalStage::run_distributed`], then the ghost copies refreshed from their
     /// owners (`Distributed::exchange`; the particles did not move, so the hydro's cell
     /// ranges hold), so that the state leaves the cooling with exact ghosts.
-    pub fn cool_distributed(&mut self, st: &mut State, ds: &mut Distributed, duration: f64, steps: usize) -> Result<(), StageError> {
+    pub fn cool_distributed(&mut self, st: &mut State, ds: &mut Distributed, duration: f64, steps: usize) -> Result<usize, StageError> {
         let dts = cooling_steps(duration, steps);
+        let mut taken = 0;
         for &dt in &dts {
-            self.run_distributed(st, ds, dt)?;
+            taken += self.run_distributed(st, ds, dt)?;
         }
         if !dts.is_empty() {
             ds.exchange(st).map_err(StageError::Fatal)?;
         }
-        Ok(())
+        Ok(taken)
     }
 
     /// [`Stage::run`] on a distributed state between pulses (issue 9): `st.particles` is
@@ -193,19 +222,45 @@ impl ThermalStage {
     /// `Distributed::exchange` (which [`ThermalStage::cool_distributed`] makes at its end).
     /// Arrays of the rank's grid only; the boundary loss is the sum over the ranks, on
     /// every rank.
-    pub fn run_distributed(&mut self, st: &mut State, ds: &Distributed, dt: f64) -> Result<(), StageError> {
+    pub fn run_distributed(&mut self, st: &mut State, ds: &Distributed, dt: f64) -> Result<usize, StageError> {
         if !ds.active {
             return Err(StageError::Fatal("the distributed cooling ran on a replicated state".into()));
         }
         self.step_on(ds.grid(), st, dt, Some(ds))
     }
 
+    /// A step of `dt` on grid `g` ([`ThermalStage::attempt`]) under step control: a step
+    /// the conduction fails (a non-positive temperature, Picard not converging) or whose
+    /// new field leaves the bounds of the old field and the boundaries (the maximum
+    /// principle, within [`BOUND_TOLERANCE`] of their range) is replaced by two half steps,
+    /// recursively, up to [`MAX_HALVINGS`] times; then it fails naming the cause. Such a
+    /// step arises where a low-capacity partial cell (a few % of matter) is coupled to a
+    /// bulk cell: the ADI factorisation error of a long step hands it the bulk cell's
+    /// increment. Returns the steps taken.
+    fn step_on(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<usize, StageError> {
+        self.step_halving(g, st, dt, ds, 0)
+    }
+
+    fn step_halving(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>, depth: usize) -> Result<usize, StageError> {
+        match self.attempt(g, st, dt, ds)? {
+            None => Ok(1),
+            Some(_) if depth < MAX_HALVINGS => {
+                self.halvings += 1;
+                let h = 0.5 * dt;
+                Ok(self.step_halving(g, st, h, ds, depth + 1)? + self.step_halving(g, st, dt - h, ds, depth + 1)?)
+            }
+            Some(why) => Err(StageError::Fatal(format!("{why}; the thermal step still fails after halving it {MAX_HALVINGS} times (to {dt:.3e} s) at t = {:.6e} s", st.time))),
+        }
+    }
+
     /// One step on grid `g` (the whole grid, or with `ds` the rank's box of it): cell
     /// matter and temperature from the particles, the conduction (all cells, or the own
     /// cells of `ds` with the ghost cells' changes from their owners), the energy change
     /// ρV ∫Cp dT per cell to the particles, the cell temperature change to the particles
-    /// whose centre lies in it.
-    fn step_on(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<(), StageError> {
+    /// whose centre lies in it. A step the conduction fails or whose field breaks the
+    /// bounds (see [`ThermalStage::step_on`]) changes nothing and returns why (the same on
+    /// every rank).
+    fn attempt(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<Option<String>, StageError> {
         let cm = transfer::cell_matter(g, &st.particles, st.materials.len());
         let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
         // energy change per cell: the heat content ρV ∫Cp dT of its material
@@ -218,10 +273,35 @@ impl ThermalStage {
                 cm.mass[c] * (cp.integral(t_new) - cp.integral(t_old[c]))
             }
         };
+        let env = self.env;
+        // the old field's and the boundaries' bounds, widened by the tolerance; the first
+        // cell of `cells` outside them
+        let bounds = |lo: f64, hi: f64| {
+            let (lo, hi) = match env {
+                Some([a, b]) => (lo.min(a), hi.max(b)),
+                None => (lo, hi),
+            };
+            let tol = BOUND_TOLERANCE * (hi - lo) + 1e-9 * hi.abs();
+            [lo - tol, hi + tol]
+        };
+        let outside = |cells: &mut dyn Iterator<Item = (usize, f64)>, b: [f64; 2]| cells.find(|&(c, t)| cm.material[c] != transfer::VACUUM && !(t >= b[0] && t <= b[1]));
+        let name = |c: usize, t: f64, b: [f64; 2]| {
+            let [i, j, k] = g.ijk(c);
+            let f = g.first;
+            format!("thermal step of {dt:.3e} s: cell ({}, {}, {}) went to {t:.6e} K, out of the old field's and the boundaries' range [{:.6e}, {:.6e}] K", i + f[0], j + f[1], k + f[2], b[0], b[1])
+        };
         let (de, dtc, info) = match ds {
             None => {
+                let (lo, hi) = (0..g.cells()).filter(|&c| cm.material[c] != transfer::VACUUM).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(t_old[c]), b.max(t_old[c])));
                 let mut t_new = t_old.clone();
-                let info = self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt).map_err(StageError::Fatal)?;
+                let info = match self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt) {
+                    Ok(i) => i,
+                    Err(why) => return Ok(Some(why)),
+                };
+                let b = bounds(lo, hi);
+                if let Some((c, t)) = outside(&mut t_new.iter().cloned().enumerate(), b) {
+                    return Ok(Some(name(c, t, b)));
+                }
                 let de: Vec<f64> = (0..g.cells()).map(|c| de_of(c, t_new[c])).collect();
                 let dtc: Vec<f64> = t_new.iter().zip(&t_old).map(|(a, b)| a - b).collect();
                 (de, dtc, info)
@@ -232,7 +312,25 @@ impl ThermalStage {
                 let mut t: Vec<f64> = cells.iter().map(|&c| t_old[c]).collect();
                 let rho: Vec<f64> = cells.iter().map(|&c| cm.density[c]).collect();
                 let mat: Vec<u16> = cells.iter().map(|&c| cm.material[c]).collect();
-                let info = self.cond.step_own(ds.comm(), ds.dims(), &own, &mut t, &rho, &mat, &st.materials, dt).map_err(StageError::Fatal)?;
+                // the bounds over every rank's own matter cells
+                let mut ext = cells.iter().filter(|&&c| cm.material[c] != transfer::VACUUM).fold([f64::NEG_INFINITY, f64::NEG_INFINITY], |[a, b], &c| [a.max(-t_old[c]), b.max(t_old[c])]);
+                ds.maxes(&mut ext);
+                let info = match self.cond.step_own(ds.comm(), ds.dims(), &own, &mut t, &rho, &mat, &st.materials, dt) {
+                    Ok(i) => i,
+                    Err(why) => return Ok(Some(why)),
+                };
+                // out of bounds on any rank: every rank rejects the step, the lowest
+                // rank's first cell named
+                let b = bounds(-ext[0], ext[1]);
+                let bad = outside(&mut cells.iter().zip(&t).map(|(&c, &t)| (c, t)), b);
+                let mut flag = [if bad.is_some() { -(ds.comm().rank() as f64) } else { f64::NEG_INFINITY }];
+                ds.maxes(&mut flag);
+                if flag[0] > f64::NEG_INFINITY {
+                    let why = bad.map(|(c, t)| name(c, t, b)).unwrap_or_default();
+                    let all = ds.comm().all_gather_bytes(why.as_bytes());
+                    let r = (-flag[0]) as usize;
+                    return Ok(Some(String::from_utf8_lossy(&all[r]).into_owned()));
+                }
                 // (ΔE, ΔT) per cell, the ghost cells' from their owners
                 let mut dq = vec![0.0; 2 * g.cells()];
                 for (&c, &tn) in cells.iter().zip(&t) {
@@ -254,7 +352,7 @@ impl ThermalStage {
                 p.temperature[i] += dtc[g.idx(a, b, c)];
             }
         }
-        Ok(())
+        Ok(None)
     }
 }
 
@@ -293,7 +391,7 @@ impl Stage for ThermalStage {
     }
     fn run(&mut self, st: &mut State, dt: f64) -> Result<(), StageError> {
         let g = st.grid.clone();
-        self.step_on(&g, st, dt, None)
+        self.step_on(&g, st, dt, None).map(|_| ())
     }
 }
 
@@ -340,7 +438,7 @@ mod thermal_stage_tests {
     fn stage(st: &State) -> ThermalStage {
         let mut p = ThermalParams::uniform(BoundaryCondition::Insulated);
         p.picard_tol = 1e-9;
-        ThermalStage { cond: Conduction::new(&st.grid, p).unwrap().into(), props: crate::thermal::ThermalProps::all(&st.materials).unwrap() }
+        ThermalStage::with(Conduction::new(&st.grid, p.clone()).unwrap().into(), crate::thermal::ThermalProps::all(&st.materials).unwrap(), &p)
     }
 
     fn energy(st: &State) -> f64 {
@@ -380,6 +478,100 @@ mod thermal_stage_tests {
         eprintln!("particle energy {e0:.9e} → {e1:.9e} J (rel {:.2e}); moved out of the hot layers {moved:.4e} J", (e1 - e0) / e0);
         assert!(moved > 1e-3 * hot0, "heat flowed: {moved}");
         assert!((e1 - e0).abs() <= 1e-9 * moved, "lost {} J of {moved} J moved", e0 - e1);
+    }
+
+    /// Graphite on an 8 × 8 × 9 grid of 1 mm cells: a bulk of one particle per cell in
+    /// the layers k = 1..8 (400–900 K, a gradient along x and z) over a thin cold skin in
+    /// the bottom layer k = 0 (particles 0.05 mm thick against the bulk: a 5 % partial
+    /// cell at 300 K), the domain faces at `bc`.
+    fn skin_state() -> State {
+        let g = Grid::new([0.0; 3], [1e-3; 3], [8, 8, 9]);
+        let m = library::graphite();
+        let cu = CaloricCurve::new(&m);
+        let mut p = Particles::default();
+        for k in 0..9 {
+            for j in 0..8 {
+                for i in 0..8 {
+                    let (z, hz, t) = if k == 0 { (1e-3 - 0.025e-3, 0.05e-3, 300.0) } else { ((k as f64 + 0.5) * 1e-3, 1e-3, 400.0 + 300.0 * i as f64 / 7.0 + 200.0 * (k - 1) as f64 / 7.0) };
+                    let x = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, z];
+                    let h = [1e-3, 1e-3, hz];
+                    p.body.push(0);
+                    p.material.push(0);
+                    for a in 0..3 {
+                        p.x[a].push(x[a]);
+                        p.h[a].push(h[a]);
+                        p.u[a].push(0.0);
+                    }
+                    p.mass.push(m.density * h[0] * h[1] * h[2]);
+                    p.rho.push(m.density);
+                    p.temperature.push(t);
+                    p.e.push(cu.energy(t));
+                    p.p.push(0.0);
+                    p.c.push(0.0);
+                }
+            }
+        }
+        State::at_rest(g, vec![m], p)
+    }
+
+    /// The step control (issue 7): a 1 s step on a cold 5 % skin under a hot bulk. One
+    /// ADI step of the conduction alone breaks the maximum principle there (or fails);
+    /// the stage halves it until every sub-step keeps the field within the old field's
+    /// range, Σ m e is conserved (insulated faces) to the Picard tolerance, and the result
+    /// is within 2 K of 400 steps of 2.5 ms (the field equilibrates in 1 s:
+    /// diffusion length √(α t) ≈ 8 mm). Radiating faces: Σ m e + the boundary loss
+    /// conserved, the field within [ambient, old max].
+    #[test]
+    fn halving_keeps_a_partial_cell_within_the_maximum_principle() {
+        use crate::transfer;
+        for radiative in [false, true] {
+            let st0 = skin_state();
+            let bc = if radiative { BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 } } else { BoundaryCondition::Insulated };
+            let mut params = ThermalParams::uniform(bc);
+            params.picard_tol = 1e-9;
+            let props = crate::thermal::ThermalProps::all(&st0.materials).unwrap();
+            let make = || ThermalStage::with(Conduction::new(&st0.grid, params.clone()).unwrap().into(), props.clone(), &params);
+            // the conduction alone: one step of 1 s
+            let g = &st0.grid;
+            let cm = transfer::cell_matter(g, &st0.particles, 1);
+            let t_old = transfer::cell_average(g, &st0.particles, &st0.particles.temperature, &cm.mass);
+            assert!((cm.density[g.idx(3, 3, 0)] / st0.materials[0].density - 0.05).abs() < 1e-9, "a 5 % skin cell");
+            let mut t1 = t_old.clone();
+            let raw = Conduction::new(g, params.clone()).unwrap().step(&mut t1, &cm.density, &cm.material, &st0.materials, 1.0);
+            let raw_min = t1.iter().zip(&cm.material).filter(|(_, &m)| m != transfer::VACUUM).map(|(t, _)| *t).fold(f64::INFINITY, f64::min);
+            eprintln!("radiative {radiative}: one ADI step of 1 s alone: {}", match &raw { Ok(_) => format!("min T {raw_min:.2} K (old min 300 K)"), Err(e) => e.clone() });
+            assert!(raw.is_err() || raw_min < 300.0 - 0.01 * 600.0, "the case needs the control");
+            // the stage, one step of 1 s, controlled
+            let mut st = st0.clone();
+            let mut th = make();
+            let taken = th.cool(&mut st, 1.0, 1).unwrap();
+            assert!(th.halvings > 0 && taken == th.halvings + 1, "{taken} steps, {} halvings", th.halvings);
+            // reference: 400 steps of 2.5 ms
+            let mut rf = st0.clone();
+            let mut th_ref = make();
+            for _ in 0..400 {
+                th_ref.run(&mut rf, 2.5e-3).unwrap();
+            }
+            let e = |s: &State| energy(s) + s.boundary_energy_loss;
+            let (e0, e1, er) = (energy(&st0), e(&st), e(&rf));
+            let moved: f64 = (0..st.particles.len()).map(|i| st.particles.mass[i] * (st.particles.e[i] - st0.particles.e[i]).abs()).sum();
+            let pt = &st.particles.temperature;
+            let (lo, hi) = pt.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
+            let worst = pt.iter().zip(&rf.particles.temperature).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            eprintln!(
+                "radiative {radiative}: {taken} steps ({} halvings), T {lo:.3} .. {hi:.3} K, against 400 steps within {worst:.3} K; Σ m e + loss − E0 = {:.3e} J (reference {:.3e} J) of {moved:.3e} J moved, loss {:.3e} J",
+                th.halvings,
+                e1 - e0,
+                er - e0,
+                st.boundary_energy_loss
+            );
+            assert!(lo >= 300.0 - 1e-9 && hi <= 900.0 + 1e-9, "T {lo} .. {hi} K out of [300, 900] K");
+            assert!((e1 - e0).abs() <= 1e-9 * moved && (er - e0).abs() <= 1e-9 * moved, "energy defect {} J, reference {} J", e1 - e0, er - e0);
+            assert!(worst <= 2.0, "{worst} K from the reference");
+            if radiative {
+                assert!(st.boundary_energy_loss > 1e-3 * moved, "the faces radiate");
+            }
+        }
     }
 
     /// A graphite block in vacuum on an `n` grid of 1 mm cells (one vacuum layer on each
@@ -451,7 +643,7 @@ mod thermal_stage_tests {
             let e0 = energy(&st0.particles);
             // one rank
             let mut one = st0.clone();
-            let mut th1 = ThermalStage { cond: Conduction::new(&one.grid, params.clone()).unwrap().into(), props: props.clone() };
+            let mut th1 = ThermalStage::with(Conduction::new(&one.grid, params.clone()).unwrap().into(), props.clone(), &params);
             th1.cool(&mut one, duration, steps).unwrap();
             let runs = on_ranks(ranks, |comm| {
                 crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
@@ -460,10 +652,10 @@ mod thermal_stage_tests {
                 assert_eq!(ds.dims(), dims);
                 let mut st = st0.clone();
                 ds.scatter(&mut st, &cs);
-                let mut th = ThermalStage { cond: Conductor::new(comm, &st.grid, params.clone()).unwrap(), props: props.clone() };
+                let mut th = ThermalStage::with(Conductor::new(comm, &st.grid, params.clone()).unwrap(), props.clone(), &params);
                 th.cool_distributed(&mut st, &mut ds, duration, steps).unwrap();
                 let mut rep = st0.clone();
-                let mut th_rep = ThermalStage { cond: Conductor::new(comm, &rep.grid, params.clone()).unwrap(), props: props.clone() };
+                let mut th_rep = ThermalStage::with(Conductor::new(comm, &rep.grid, params.clone()).unwrap(), props.clone(), &params);
                 th_rep.cool(&mut rep, duration, steps).unwrap();
                 // the store's ghost copies (refreshed at the end) against the replicated run
                 let at: HashMap<[u64; 3], usize> = (0..rep.particles.len()).map(|i| ([0, 1, 2].map(|a| bits(rep.particles.x[a][i])), i)).collect();
