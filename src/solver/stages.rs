@@ -529,8 +529,11 @@ mod thermal_stage_tests {
     /// field within the old field's and the boundaries' range. In 1, 10, 20 and 40
     /// geometric steps: the field stays in [300, 900] K, Σ m e (+ the boundary loss:
     /// radiating faces) is conserved to round-off, and the distance to 4000 steps of
-    /// 0.25 ms is printed (Crank–Nicolson rings on the stiff skin cell at long steps: a
-    /// few K there, see the issue-7 note).
+    /// 0.25 ms is printed: 3 K (insulated) and 9 K (radiating) on the skin after the
+    /// default 20 steps, from the ADI splitting error at the skin cells, whose lateral
+    /// faces conduct with the full k over the whole face (a partial cell's open area is
+    /// not modelled) while they hold 5 % of the heat capacity; backward Euler is worse
+    /// (11 K, 25 K). An open problem of issue 7, not hidden by a tolerance here.
     #[test]
     fn halving_keeps_a_partial_cell_within_the_maximum_principle() {
         use crate::solver::transfer;
