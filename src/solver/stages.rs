@@ -148,6 +148,55 @@ pub struct ThermalStage {
     /// Steps halved since the stage was built (a conduction failure or a new field out of
     /// the old field's and the boundaries' bounds); see [`ThermalStage::step_on`].
     pub halvings: usize,
+    /// The materials the conduction sees: the state's, then per material its copies with
+    /// the conductivity scaled by the fill levels 2^(−b/8), b = 1..=[`FILL_LEVELS`] (see
+    /// [`conduction_material`]); built for the state's material count.
+    partial: Vec<crate::material::Material>,
+}
+
+/// Fill levels of partial cells, 8 per octave: down to a fill of 2⁻²⁰ ≈ 1e-6.
+const FILL_LEVELS: usize = 160;
+
+/// The material index the conduction sees for a cell of material `m` (of `n_mat`) filled
+/// to the volume fraction `fill`: a partial cell conducts as its matter does, with
+/// k_eff = fill · k (the parallel, Voigt mixture of matter and vacuum, exact for heat
+/// flowing along a thin skin), rounded to the nearest of 8 levels per octave (within
+/// ±4.4 %); a cell filled to ≥ 2^(−1/16) ≈ 96 % is full. With the full k a thin skin
+/// cell (5 % of a cell's heat capacity) is 20 times stiffer than the bulk, and the ADI
+/// splitting error of a long step there was tens of kelvin (issue 7).
+fn conduction_material(m: u16, fill: f64, n_mat: usize) -> u16 {
+    if m == transfer::VACUUM {
+        return m;
+    }
+    let b = (-8.0 * fill.max(1e-300).log2()).round();
+    if !(b >= 1.0) {
+        return m;
+    }
+    let b = (b as usize).min(FILL_LEVELS);
+    (n_mat + m as usize * FILL_LEVELS + b - 1) as u16
+}
+
+/// The materials of [`conduction_material`]'s indices: `mats`, then per material its
+/// copies at the fill levels 2^(−b/8) (only the conductivity scaled); None when the
+/// indices would pass the u16 range (then partial cells keep the full k).
+fn partial_materials(mats: &[crate::material::Material]) -> Option<Vec<crate::material::Material>> {
+    use crate::material::Prop;
+    if mats.len() * (FILL_LEVELS + 1) >= transfer::VACUUM as usize {
+        return None;
+    }
+    let mut out = mats.to_vec();
+    for m in mats {
+        for b in 1..=FILL_LEVELS {
+            let f = (-(b as f64) / 8.0).exp2();
+            let mut c = m.clone();
+            c.conductivity = match &m.conductivity {
+                Prop::Const(v) => Prop::Const(v * f),
+                Prop::Table { temperature, value } => Prop::Table { temperature: temperature.clone(), value: value.iter().map(|v| v * f).collect() },
+            };
+            out.push(c);
+        }
+    }
+    Some(out)
 }
 
 /// Times a thermal step is halved, recursively, before it fails: 2¹² = 4096 sub-steps
@@ -166,7 +215,7 @@ impl ThermalStage {
         use crate::thermal::adi::BoundaryCondition;
         let amb: Vec<f64> = params.domain.iter().chain(std::iter::once(&params.surface)).filter(|b| **b != BoundaryCondition::Insulated).map(|b| b.ambient()).collect();
         let env = (!amb.is_empty()).then(|| [amb.iter().cloned().fold(f64::INFINITY, f64::min), amb.iter().cloned().fold(f64::NEG_INFINITY, f64::max)]);
-        ThermalStage { cond, props, env, halvings: 0 }
+        ThermalStage { cond, props, env, halvings: 0, partial: Vec::new() }
     }
 
     pub fn new(s: &Scene) -> Result<ThermalStage, String> {
@@ -265,6 +314,17 @@ impl ThermalStage {
     fn attempt(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<Option<String>, StageError> {
         let cm = transfer::cell_matter(g, &st.particles, st.materials.len());
         let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
+        // partial cells conduct with their fill's share of k (`conduction_material`)
+        let nm = st.materials.len();
+        if self.partial.len() != nm * (FILL_LEVELS + 1) {
+            self.partial = partial_materials(&st.materials).unwrap_or_default();
+        }
+        let (cmat, mats): (Vec<u16>, &[crate::material::Material]) = if self.partial.is_empty() {
+            (cm.material.clone(), &st.materials)
+        } else {
+            let fill = transfer::cell_fill(g, &st.particles);
+            (cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect(), &self.partial)
+        };
         // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de_of = |c: usize, t_new: f64| {
             let m = cm.material[c];
@@ -303,7 +363,7 @@ impl ThermalStage {
             None => {
                 let (lo, hi) = (0..g.cells()).filter(|&c| cm.material[c] != transfer::VACUUM).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(t_old[c]), b.max(t_old[c])));
                 let mut t_new = t_old.clone();
-                let info = match self.cond.step(&mut t_new, &cm.density, &cm.material, &st.materials, dt) {
+                let info = match self.cond.step(&mut t_new, &cm.density, &cmat, mats, dt) {
                     Ok(i) => i,
                     Err(why) => return Ok(Some(why)),
                 };
@@ -320,11 +380,11 @@ impl ThermalStage {
                 let cells: Vec<usize> = block::rows(g, &own_local).flatten().collect();
                 let mut t: Vec<f64> = cells.iter().map(|&c| t_old[c]).collect();
                 let rho: Vec<f64> = cells.iter().map(|&c| cm.density[c]).collect();
-                let mat: Vec<u16> = cells.iter().map(|&c| cm.material[c]).collect();
+                let mat: Vec<u16> = cells.iter().map(|&c| cmat[c]).collect();
                 // the bounds over every rank's own matter cells
                 let mut ext = cells.iter().filter(|&&c| cm.material[c] != transfer::VACUUM).fold([f64::NEG_INFINITY, f64::NEG_INFINITY], |[a, b], &c| [a.max(-t_old[c]), b.max(t_old[c])]);
                 ds.maxes(&mut ext);
-                let info = match self.cond.step_own(ds.comm(), ds.dims(), &own, &mut t, &rho, &mat, &st.materials, dt) {
+                let info = match self.cond.step_own(ds.comm(), ds.dims(), &own, &mut t, &rho, &mat, mats, dt) {
                     Ok(i) => i,
                     Err(why) => return Ok(Some(why)),
                 };
@@ -523,17 +583,15 @@ mod thermal_stage_tests {
         State::at_rest(g, vec![m], p)
     }
 
-    /// The step control (issue 7): 1 s of cooling of a cold 5 % skin under a hot bulk.
-    /// One ADI step of the conduction alone fails there (Picard does not converge) or
-    /// breaks the maximum principle; the stage halves it until every sub-step keeps the
-    /// field within the old field's and the boundaries' range. In 1, 10, 20 and 40
-    /// geometric steps: the field stays in [300, 900] K, Σ m e (+ the boundary loss:
-    /// radiating faces) is conserved to round-off, and the distance to 4000 steps of
-    /// 0.25 ms is printed: 3 K (insulated) and 9 K (radiating) on the skin after the
-    /// default 20 steps, from the ADI splitting error at the skin cells, whose lateral
-    /// faces conduct with the full k over the whole face (a partial cell's open area is
-    /// not modelled) while they hold 5 % of the heat capacity; backward Euler is worse
-    /// (11 K, 25 K). An open problem of issue 7, not hidden by a tolerance here.
+    /// The step control and the partial cells (issue 7): 1 s of cooling of a cold 5 %
+    /// skin under a hot bulk. One ADI step of the conduction alone fails there (Picard
+    /// does not converge); the stage halves it until every sub-step keeps the field within
+    /// the old field's and the boundaries' range. In 1, 10, 20 and 40 geometric steps: the
+    /// field stays in [300, 900] K, Σ m e (+ the boundary loss: radiating faces) is
+    /// conserved to round-off, and from 10 steps on it is within 1.5 K (0.25 % of the
+    /// initial spread) of 4000 steps of 0.25 ms (measured 0.82–0.92 K; with the full k in
+    /// the skin cells, before `conduction_material`, 20 steps were 2.9 K and 9.2 K off
+    /// there, the ADI splitting error of a cell 20 times stiffer than the bulk).
     #[test]
     fn halving_keeps_a_partial_cell_within_the_maximum_principle() {
         use crate::solver::transfer;
@@ -550,7 +608,10 @@ mod thermal_stage_tests {
             let t_old = transfer::cell_average(g, &st0.particles, &st0.particles.temperature, &cm.mass);
             assert!((cm.density[g.idx(3, 3, 0)] / st0.materials[0].density - 0.05).abs() < 1e-9, "a 5 % skin cell");
             let mut t1 = t_old.clone();
-            let raw = Conduction::new(g, params.clone()).unwrap().step(&mut t1, &cm.density, &cm.material, &st0.materials, 1.0);
+            let fill = transfer::cell_fill(g, &st0.particles);
+            let cmat: Vec<u16> = cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, 1)).collect();
+            assert_eq!(cmat[g.idx(3, 3, 0)], 1 + 35 - 1, "the skin's fill level: round(−8 log₂ 0.05) = 35");
+            let raw = Conduction::new(g, params.clone()).unwrap().step(&mut t1, &cm.density, &cmat, &partial_materials(&st0.materials).unwrap(), 1.0);
             let raw_min = t1.iter().zip(&cm.material).filter(|(_, &m)| m != transfer::VACUUM).map(|(t, _)| *t).fold(f64::INFINITY, f64::min);
             eprintln!("radiative {radiative}: one ADI step of 1 s alone: {}", match &raw { Ok(_) => format!("min T {raw_min:.2} K (old min 300 K)"), Err(e) => e.clone() });
             assert!(raw.is_err() || raw_min < 300.0 - 0.01 * 600.0, "the case needs the control");
@@ -586,6 +647,9 @@ mod thermal_stage_tests {
                 assert!((e1 - e0).abs() <= 1e-9 * moved && (er - e0).abs() <= 1e-9 * moved, "energy defect {} J, reference {} J", e1 - e0, er - e0);
                 if radiative {
                     assert!(st.boundary_energy_loss > 1e-3 * moved, "the faces radiate");
+                }
+                if steps >= 10 {
+                    assert!(worst <= 1.5, "{steps} steps: {worst} K from the reference, more than 0.25 % of the initial 600 K spread");
                 }
                 if steps == 1 {
                     assert!(th.halvings > 0 && taken == th.halvings + 1, "{taken} steps, {} halvings", th.halvings);

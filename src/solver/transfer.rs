@@ -56,6 +56,24 @@ pub fn overlaps(g: &Grid, p: &Particles, i: usize, out: &mut [(usize, f64); 8]) 
     m
 }
 
+/// Volume fraction of each cell of `g` covered by the particles' boxes (Σ overlap volume
+/// over the cell volume: 1 in a full cell, a few % in the skin cell of a body face that
+/// lies just past a cell face). Adds in store order, so it is one rank's bits on a box
+/// grid whose particles are the one-rank store's in the same order.
+pub fn cell_fill(g: &Grid, p: &Particles) -> Vec<f64> {
+    let mut f = vec![0.0; g.cells()];
+    let mut ov = [(0usize, 0.0f64); 8];
+    for i in 0..p.len() {
+        let n = overlaps(g, p, i, &mut ov);
+        for &(c, v) in &ov[..n] {
+            f[c] += v;
+        }
+    }
+    let inv = 1.0 / g.cell_volume();
+    f.iter_mut().for_each(|x| *x *= inv);
+    f
+}
+
 /// What a ray sees in each cell.
 #[derive(Clone, Debug, Default)]
 pub struct CellMatter {
