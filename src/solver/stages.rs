@@ -473,6 +473,23 @@ mod thermal_stage_tests {
     use crate::particles::Particles;
     use crate::thermal::adi::{BoundaryCondition, Conduction, ThermalParams};
 
+    /// Push a graphite particle at rest: centre `x`, sizes `h` (m), temperature `t` (K).
+    fn push_graphite(p: &mut Particles, m: &crate::material::Material, cu: &CaloricCurve, x: [f64; 3], h: [f64; 3], t: f64) {
+        p.body.push(0);
+        p.material.push(0);
+        for a in 0..3 {
+            p.x[a].push(x[a]);
+            p.h[a].push(h[a]);
+            p.u[a].push(0.0);
+        }
+        p.mass.push(m.density * h[0] * h[1] * h[2]);
+        p.rho.push(m.density);
+        p.temperature.push(t);
+        p.e.push(cu.energy(t));
+        p.p.push(0.0);
+        p.c.push(0.0);
+    }
+
     /// 5³ graphite particles of one cell size, offset so that each straddles 8 cells of a
     /// 6³ grid; the two x-first layers at 1500 K if `hot`, the rest at 500 K.
     fn state(hot: bool) -> State {
@@ -484,20 +501,7 @@ mod thermal_stage_tests {
             for j in 0..5 {
                 for i in 0..5 {
                     let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
-                    p.body.push(0);
-                    p.material.push(0);
-                    for a in 0..3 {
-                        p.x[a].push(x[a]);
-                        p.h[a].push(1e-3);
-                        p.u[a].push(0.0);
-                    }
-                    p.mass.push(m.density * 1e-9);
-                    p.rho.push(m.density);
-                    let t = if hot && i < 2 { 1500.0 } else { 500.0 };
-                    p.temperature.push(t);
-                    p.e.push(cu.energy(t));
-                    p.p.push(0.0);
-                    p.c.push(0.0);
+                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], if hot && i < 2 { 1500.0 } else { 500.0 });
                 }
             }
         }
@@ -562,21 +566,7 @@ mod thermal_stage_tests {
             for j in 0..8 {
                 for i in 0..8 {
                     let (z, hz, t) = if k == 0 { (1e-3 - 0.025e-3, 0.05e-3, 300.0) } else { ((k as f64 + 0.5) * 1e-3, 1e-3, 400.0 + 300.0 * i as f64 / 7.0 + 200.0 * (k - 1) as f64 / 7.0) };
-                    let x = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, z];
-                    let h = [1e-3, 1e-3, hz];
-                    p.body.push(0);
-                    p.material.push(0);
-                    for a in 0..3 {
-                        p.x[a].push(x[a]);
-                        p.h[a].push(h[a]);
-                        p.u[a].push(0.0);
-                    }
-                    p.mass.push(m.density * h[0] * h[1] * h[2]);
-                    p.rho.push(m.density);
-                    p.temperature.push(t);
-                    p.e.push(cu.energy(t));
-                    p.p.push(0.0);
-                    p.c.push(0.0);
+                    push_graphite(&mut p, &m, &cu, [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, z], [1e-3, 1e-3, hz], t);
                 }
             }
         }
@@ -674,21 +664,8 @@ mod thermal_stage_tests {
                 for i in 1..n[0] - 2 {
                     let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
                     count[g.idx(i, j, k)] += 1;
-                    p.body.push(0);
-                    p.material.push(0);
-                    for a in 0..3 {
-                        p.x[a].push(x[a]);
-                        p.h[a].push(1e-3);
-                        p.u[a].push(0.0);
-                    }
-                    p.mass.push(m.density * 1e-9);
-                    p.rho.push(m.density);
                     let r2: f64 = (0..3).map(|a| (x[a] * 1e3 - 0.5 * n[a] as f64).powi(2)).sum();
-                    let t = 400.0 + 1500.0 * (-r2 / 6.0).exp();
-                    p.temperature.push(t);
-                    p.e.push(cu.energy(t));
-                    p.p.push(0.0);
-                    p.c.push(0.0);
+                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], 400.0 + 1500.0 * (-r2 / 6.0).exp());
                 }
             }
         }
