@@ -553,19 +553,19 @@ mod thermal_stage_tests {
         assert!((e1 - e0).abs() <= 1e-9 * moved, "lost {} J of {moved} J moved", e0 - e1);
     }
 
-    /// Graphite on an 8 × 8 × 9 grid of 1 mm cells: a bulk of one particle per cell in
-    /// the layers k = 1..8 (400–900 K, a gradient along x and z) over a thin cold skin in
+    /// Graphite on an `nx` × 8 × 9 grid of 1 mm cells: a bulk of one particle per cell in
+    /// the layers k = 1..8 (400–900 K, a gradient along x over the first 8 columns and along z) over a thin cold skin in
     /// the bottom layer k = 0 (particles 0.05 mm thick against the bulk: a 5 % partial
     /// cell at 300 K), the domain faces at `bc`.
-    fn skin_state() -> State {
-        let g = Grid::new([0.0; 3], [1e-3; 3], [8, 8, 9]);
+    fn skin_state(nx: usize) -> State {
+        let g = Grid::new([0.0; 3], [1e-3; 3], [nx, 8, 9]);
         let m = library::graphite();
         let cu = CaloricCurve::new(&m);
         let mut p = Particles::default();
         for k in 0..9 {
             for j in 0..8 {
-                for i in 0..8 {
-                    let (z, hz, t) = if k == 0 { (1e-3 - 0.025e-3, 0.05e-3, 300.0) } else { ((k as f64 + 0.5) * 1e-3, 1e-3, 400.0 + 300.0 * i as f64 / 7.0 + 200.0 * (k - 1) as f64 / 7.0) };
+                for i in 0..nx {
+                    let (z, hz, t) = if k == 0 { (1e-3 - 0.025e-3, 0.05e-3, 300.0) } else { ((k as f64 + 0.5) * 1e-3, 1e-3, 400.0 + 300.0 * (i as f64 / 7.0).min(1.0) + 200.0 * (k - 1) as f64 / 7.0) };
                     push_graphite(&mut p, &m, &cu, [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, z], [1e-3, 1e-3, hz], t);
                 }
             }
@@ -586,7 +586,7 @@ mod thermal_stage_tests {
     fn halving_keeps_a_partial_cell_within_the_maximum_principle() {
         use crate::solver::transfer;
         for radiative in [false, true] {
-            let st0 = skin_state();
+            let st0 = skin_state(8);
             let bc = if radiative { BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 } } else { BoundaryCondition::Insulated };
             let mut params = ThermalParams::uniform(bc);
             params.picard_tol = 1e-9;
@@ -645,6 +645,49 @@ mod thermal_stage_tests {
                     assert!(th.halvings > 0 && taken == th.halvings + 1, "{taken} steps, {} halvings", th.halvings);
                 }
             }
+        }
+    }
+
+    /// The step control on a distributed state: the skin of
+    /// `halving_keeps_a_partial_cell_within_the_maximum_principle` on 16 × 8 × 9 cells,
+    /// radiating, cut in x over 2 thread ranks, 1 s of cooling in one step. Every rank
+    /// halves exactly as one rank does (the same steps taken and halved, the decisions
+    /// agreed over the ranks), and the gathered field is one rank's within 1e-12.
+    #[test]
+    fn distributed_cooling_halves_as_one_rank() {
+        use crate::parallel::conduction::tests::{on_ranks, ThreadComm};
+        use crate::parallel::conduction::Conductor;
+        use std::rc::Rc;
+        let st0 = skin_state(16);
+        let cs: Vec<u32> = (0..=st0.grid.cells() as u32).collect();
+        assert_eq!(st0.particles.len(), st0.grid.cells(), "one particle per cell, in cell order");
+        let mut params = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+        params.picard_tol = 1e-9;
+        let props = crate::thermal::ThermalProps::all(&st0.materials).unwrap();
+        let mut one = st0.clone();
+        let mut th1 = ThermalStage::with(Conduction::new(&one.grid, params.clone()).unwrap().into(), props.clone(), &params);
+        let taken1 = th1.cool(&mut one, 1.0, 1).unwrap();
+        assert!(th1.halvings > 0, "the case needs the control");
+        let runs = on_ranks(2, |comm| {
+            crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
+            let make = |g: &Grid| HydroStage::new(g, &st0.materials, HydroParams::default());
+            let mut ds = crate::parallel::dist::Distributed::for_run(&st0.grid, make).unwrap().expect("a distributed state");
+            assert_eq!(ds.dims(), [2, 1, 1]);
+            let mut st = st0.clone();
+            ds.scatter(&mut st, &cs);
+            let mut th = ThermalStage::with(Conductor::new(comm, &st.grid, params.clone()).unwrap(), props.clone(), &params);
+            let taken = th.cool_distributed(&mut st, &mut ds, 1.0, 1).unwrap();
+            let (whole, _) = ds.gather(&mut st.particles, false).unwrap();
+            (taken, th.halvings, whole, st.boundary_energy_loss)
+        });
+        let p1 = &one.particles;
+        for (r, (taken, halvings, w, loss)) in runs.iter().enumerate() {
+            assert_eq!((*taken, *halvings), (taken1, th1.halvings), "rank {r}: steps taken and halved");
+            assert_eq!(w.len(), p1.len(), "rank {r}: gathered particles");
+            let worst = (0..w.len()).map(|i| (w.temperature[i] - p1.temperature[i]).abs() / p1.temperature[i]).fold(0.0, f64::max);
+            assert!(worst <= 1e-12, "rank {r}: T within {worst:e} of one rank");
+            assert!((loss - one.boundary_energy_loss).abs() <= 1e-10 * one.boundary_energy_loss, "rank {r}: boundary loss {loss} vs {}", one.boundary_energy_loss);
+            eprintln!("rank {r}: {taken} steps ({halvings} halved) as on one rank, T within {worst:.2e}");
         }
     }
 
