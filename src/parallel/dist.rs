@@ -176,6 +176,10 @@ impl Distributed {
             self.hydro.set_cache(Vec::new());
         }
         st.particles = local;
+        // the specific energy deposited per cell is kept on the box grid from now on
+        if let Some(d) = st.deposited_per_cell.as_mut().filter(|d| d.len() == self.whole.cells()) {
+            *d = self.to_box(d, 1);
+        }
         self.active = true;
     }
 
@@ -446,12 +450,21 @@ impl Distributed {
             *p = p.clone_shape();
         }
         let my_cells = block::volume(&self.halo.block.own());
-        let all = self.comm.all_gather_bytes(&mine[..4 * my_cells]);
-        if root_only && self.comm.rank() != 0 {
-            drop(all);
+        // the own cells' particle counts: to every rank, or to rank 0 only (point to
+        // point, before the particles), so that no other rank holds 4 bytes a whole-grid cell
+        let all = if !root_only {
+            self.comm.all_gather_bytes(&mine[..4 * my_cells])
+        } else if self.comm.rank() != 0 {
+            self.comm.exchange_bytes(Some(0), &mine[..4 * my_cells], None);
             self.comm.exchange_bytes(Some(0), &mine, None);
             return Ok((like.clone_shape(), Vec::new()));
-        }
+        } else {
+            let mut all = vec![mine[..4 * my_cells].to_vec()];
+            for r in 1..self.comm.size() {
+                all.push(self.comm.exchange_bytes(None, &[], Some(r)));
+            }
+            all
+        };
         // per-cell counts of the whole grid, then its ranges
         let mut n = vec![0u32; g.cells()];
         for (r, b) in blocks.iter().enumerate() {
@@ -499,43 +512,102 @@ impl Distributed {
     }
 
     /// Every rank's tracker folded in rank order (each observed its store: own particles
-    /// and ghost copies), on every rank.
-    pub fn merged_criteria(&self, c: &CriteriaTracker, s: &crate::scene::Scene) -> Result<CriteriaTracker, String> {
-        let bytes = serde_json::to_vec(c).map_err(|e| e.to_string())?;
-        let all = self.comm.all_gather_bytes(&bytes);
+    /// and ghost copies), on every rank. The fatigue cells (`criteria.endurance_limit`:
+    /// per cell of the rank's box grid) are not sent: the merged tracker keeps the rank's
+    /// own, whose own cells hold one rank's extremes (the worst amplitude is merged).
+    pub fn merged_criteria(&self, c: &mut CriteriaTracker, s: &crate::scene::Scene) -> Result<CriteriaTracker, String> {
+        let fatigue = c.take_fatigue();
+        let bytes = serde_json::to_vec(&*c).map_err(|e| e.to_string());
+        c.put_fatigue(fatigue.clone());
+        let all = self.comm.all_gather_bytes(&bytes?);
         let parse = |b: &[u8]| serde_json::from_slice::<CriteriaTracker>(b).map_err(|e| format!("criteria of a rank: {e}"));
         let mut out = parse(&all[0])?;
         for b in &all[1..] {
             out.merge(&parse(b)?);
         }
         out.attach(s);
+        out.put_fatigue(fatigue);
         Ok(out)
     }
 
-    /// The whole grid's cell data (`ncomp` values per cell) from every rank's own cells.
-    pub fn assemble(&self, v: &[f64], ncomp: usize) -> Vec<f64> {
-        self.assemble_with(v, ncomp, |x| x.to_le_bytes().to_vec(), |c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])), 8)
-    }
-
-    /// `assemble` for any cell value encoded in `w` bytes.
-    fn assemble_with<T: Copy + Default>(&self, v: &[T], ncomp: usize, enc: impl Fn(&T) -> Vec<u8>, dec: impl Fn(&[u8]) -> T, w: usize) -> Vec<T> {
-        let g = &self.whole;
-        let mut bytes = Vec::new();
-        for row in block::rows(g, &self.halo.block.own()) {
-            for x in &v[row.start * ncomp..row.end * ncomp] {
-                bytes.extend(enc(x));
+    /// The fatigue cells of every body from the ranks' own cells onto rank 0's whole grid
+    /// (for a checkpoint; None on the other ranks). Every rank must call it.
+    pub fn gathered_fatigue(&self, c: &CriteriaTracker) -> Result<Option<Vec<(Vec<f64>, Vec<f64>)>>, String> {
+        let nb = self.comm.max(c.fatigue_bodies() as f64) as usize;
+        let zeros = vec![0.0; self.lg.cells()];
+        let mut out = Vec::new();
+        for b in 0..nb {
+            let (hi, lo) = c.fatigue_cells(b).unwrap_or((&zeros, &zeros));
+            let (hi, lo) = (self.gather_cells_root(hi, 1)?, self.gather_cells_root(lo, 1)?);
+            if let (Some(hi), Some(lo)) = (hi, lo) {
+                out.push((hi, lo));
             }
         }
-        let mut out = vec![T::default(); v.len()];
-        for (b, msg) in self.halo.blocks.blocks.iter().zip(self.comm.all_gather_bytes(&bytes)) {
-            let mut it = msg.chunks_exact(w).map(&dec);
+        Ok(self.comm.is_root().then_some(out))
+    }
+
+    /// A whole-grid cell field (`ncomp` values a cell) cut to the rank's box grid
+    /// (`Spread::grid`: own cells, ghost layers and padding, all cells of the whole grid).
+    pub fn to_box(&self, v: &[f64], ncomp: usize) -> Vec<f64> {
+        let b = &self.halo.block;
+        let boxed: Region = std::array::from_fn(|a| b.glo[a]..b.ghi[a]);
+        let mut out = Vec::with_capacity(self.lg.cells() * ncomp);
+        for row in block::rows(&self.whole, &boxed) {
+            out.extend_from_slice(&v[row.start * ncomp..row.end * ncomp]);
+        }
+        out
+    }
+
+    /// The own cells of a cell field on every rank's box grid (`ncomp` values a cell) onto
+    /// rank 0's whole-grid field: the other ranks send theirs to it in turn, point to
+    /// point, and get None, so no rank but the writer holds a whole-grid field. Every rank
+    /// must call it.
+    pub fn gather_cells_root(&self, v: &[f64], ncomp: usize) -> Result<Option<Vec<f64>>, String> {
+        if v.len() != ncomp * self.lg.cells() {
+            return Err(format!("distributed state: a cell field of {} values for {} box cells of {ncomp}", v.len(), self.lg.cells()));
+        }
+        let own_local = self.halo.block.own_local();
+        if self.comm.rank() != 0 {
+            let mut b = Vec::with_capacity(8 * ncomp * block::volume(&own_local));
+            for row in block::rows(&self.lg, &own_local) {
+                for x in &v[row.start * ncomp..row.end * ncomp] {
+                    b.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+            self.comm.exchange_bytes(Some(0), &b, None);
+            return Ok(None);
+        }
+        let g = &self.whole;
+        let mut out = vec![0.0; g.cells() * ncomp];
+        for (row, dst) in block::rows(&self.lg, &own_local).zip(block::rows(g, &self.halo.block.own())) {
+            out[dst.start * ncomp..dst.end * ncomp].copy_from_slice(&v[row.start * ncomp..row.end * ncomp]);
+        }
+        for (r, b) in self.halo.blocks.blocks.iter().enumerate().skip(1) {
+            let msg = self.comm.exchange_bytes(None, &[], Some(r));
+            let want = 8 * ncomp * block::volume(&b.own());
+            if msg.len() != want {
+                return Err(format!("distributed state: rank {r} sent a cell field of {} bytes, expected {want}", msg.len()));
+            }
+            let mut it = msg.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
             for row in block::rows(g, &b.own()) {
                 for (o, x) in out[row.start * ncomp..row.end * ncomp].iter_mut().zip(&mut it) {
                     *o = x;
                 }
             }
         }
-        out
+        Ok(Some(out))
+    }
+
+    /// The largest value of a box-grid cell field (one value a cell) over the own cells
+    /// of every rank (−∞ when there are none): the whole grid's maximum, on every rank.
+    pub fn own_cells_max(&self, v: &[f64]) -> f64 {
+        let mut m = f64::NEG_INFINITY;
+        for row in block::rows(&self.lg, &self.halo.block.own_local()) {
+            m = v[row].iter().fold(m, |a, &b| a.max(b));
+        }
+        let mut x = [m];
+        self.maxes(&mut x);
+        x[0]
     }
 
     /// Element-wise maxima over the ranks, folded in rank order.

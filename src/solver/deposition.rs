@@ -312,8 +312,9 @@ impl DepositionStage {
     /// rank's box from its particles (right on its own cells and the ghost layers next to
     /// them), the field on its box from `parallel::deposit` (the one-rank field bit for
     /// bit), handed to the box's particles; the energy given summed over the own particles,
-    /// the specific energy per cell updated on the own cells of the whole grid's array
-    /// (the other ranks' cells are filled in when the state is gathered).
+    /// the specific energy per cell updated on the own cells of the box grid's array
+    /// (`Distributed::scatter` cut it to the box; the ghost cells stay 0, the owners'
+    /// values are gathered onto rank 0 for the outputs and checkpoints).
     fn run_box(&mut self, st: &mut State, f: f64, sp: &dyn crate::parallel::dist::Spread) -> Result<(), StageError> {
         let lg = sp.grid();
         let lay = sp.layout();
@@ -326,7 +327,6 @@ impl DepositionStage {
         if let Some(d) = st.deposited_per_cell.as_mut() {
             let vc = st.grid.cell_volume();
             let (own, bx) = (&lay.own[lay.rank], &lay.boxes[lay.rank]);
-            let g = &st.grid;
             for k in own[2].clone() {
                 for j in own[1].clone() {
                     for i in own[0].clone() {
@@ -334,7 +334,7 @@ impl DepositionStage {
                         let (m, mat, e) = (cm.mass[c], cm.material[c] as usize, e_box[c]);
                         let full = st.materials.get(mat).map_or(0.0, |mm| mm.density * vc);
                         if m > 0.0 && m >= 1e-3 * full {
-                            if let Some(x) = d.get_mut(g.idx(i, j, k)) {
+                            if let Some(x) = d.get_mut(c) {
                                 *x += e / m;
                             }
                         }

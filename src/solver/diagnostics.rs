@@ -97,6 +97,10 @@ pub struct CriteriaTracker {
     /// see [`fatigue_amplitude`]. Empty until a particle of the body is seen.
     #[serde(default)]
     fatigue: Vec<FatigueCells>,
+    /// The grid whose cells index `fatigue` when it is not the scene's: a rank's box grid
+    /// on a distributed state (`parallel::dist`), so that no rank holds whole-grid arrays.
+    #[serde(skip)]
+    fatigue_grid: Option<crate::grid::Grid>,
     /// Ratcheting per body: (pulse, largest accumulated plastic strain at its last
     /// observation) for every pulse observed with its dynamics simulated, in pulse order.
     #[serde(default)]
@@ -113,7 +117,7 @@ pub struct CriteriaTracker {
 /// fixed grid, not per particle: particles are split, merged and reordered, while a
 /// solid target moves by micrometres, so a cell follows the same material.
 #[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
-struct FatigueCells {
+pub struct FatigueCells {
     /// max over time of σ1 in the cell (Pa); starts at 0, the unloaded state before the
     /// first pulse being a point of every cycle.
     hi: Vec<f64>,
@@ -185,6 +189,7 @@ impl CriteriaTracker {
             body_material: s.target.bodies.iter().map(|b| b.material_index).collect(),
             models: s.target.materials.iter().map(crate::material::strength::StrengthModel::from_material).collect(),
             fatigue: vec![],
+            fatigue_grid: None,
             ratchet: vec![vec![]; s.target.bodies.len()],
             pulse_count: s.beam.as_ref().map_or(1, |b| b.pulses.count),
             period: s.beam.as_ref().map_or(0.0, |b| b.pulses.period),
@@ -194,6 +199,45 @@ impl CriteriaTracker {
     /// Stress criteria on or off (off in pulses whose dynamics is not simulated).
     pub fn set_stress(&mut self, on: bool) {
         self.stress = on;
+    }
+
+    /// Index the fatigue cells on `g` from now on (a rank's box grid), each body's
+    /// whole-grid extremes cut to it by `cut` (`Distributed::to_box`).
+    pub fn fatigue_on(&mut self, g: &crate::grid::Grid, cut: impl Fn(&[f64]) -> Vec<f64>) {
+        for f in self.fatigue.iter_mut().filter(|f| !f.hi.is_empty()) {
+            f.hi = cut(&f.hi);
+            f.lo = cut(&f.lo);
+        }
+        self.fatigue_grid = Some(g.clone());
+    }
+
+    /// Bodies with fatigue cells (0 without `criteria.endurance_limit`).
+    pub fn fatigue_bodies(&self) -> usize {
+        self.fatigue.len()
+    }
+
+    /// Body `b`'s fatigue extremes (max σ1, min σ3 per cell of the grid they are indexed
+    /// on; None before a particle of the body was seen, i.e. all zeros).
+    pub fn fatigue_cells(&self, b: usize) -> Option<(&[f64], &[f64])> {
+        self.fatigue.get(b).filter(|f| !f.hi.is_empty()).map(|f| (&f.hi[..], &f.lo[..]))
+    }
+
+    /// Take the fatigue cells out (for a merge that leaves each rank its own), and put them
+    /// back with [`CriteriaTracker::put_fatigue`].
+    pub fn take_fatigue(&mut self) -> (Vec<FatigueCells>, Option<crate::grid::Grid>) {
+        (std::mem::take(&mut self.fatigue), self.fatigue_grid.take())
+    }
+
+    /// The fatigue cells taken by [`CriteriaTracker::take_fatigue`].
+    pub fn put_fatigue(&mut self, f: (Vec<FatigueCells>, Option<crate::grid::Grid>)) {
+        (self.fatigue, self.fatigue_grid) = f;
+    }
+
+    /// Body-by-body whole-grid fatigue extremes (a checkpoint's, gathered onto rank 0):
+    /// indexed on the scene's grid again.
+    pub fn set_whole_fatigue(&mut self, f: Vec<(Vec<f64>, Vec<f64>)>) {
+        self.fatigue = f.into_iter().map(|(hi, lo)| FatigueCells { hi, lo }).collect();
+        self.fatigue_grid = None;
     }
 
     /// Rebuild the derived models (after a checkpoint was read).
@@ -233,7 +277,7 @@ impl CriteriaTracker {
                 }
             }
         };
-        let grid = s.target.domain.grid();
+        let grid = self.fatigue_grid.clone().unwrap_or_else(|| s.target.domain.grid());
         let fatigue = c.endurance_limit.filter(|_| self.stress);
         if fatigue.is_some() && self.fatigue.len() < nb {
             self.fatigue.resize_with(nb, FatigueCells::default);

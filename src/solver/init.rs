@@ -126,7 +126,12 @@ pub fn particles(s: &Scene, eos: &[EosModel]) -> Particles {
 pub fn particles_in(s: &Scene, eos: &[EosModel], region: Option<&[std::ops::Range<usize>; 3]>) -> Particles {
     let g = s.target.domain.grid();
     let mut p = Particles::default();
-    let mut claimed = vec![0.0f64; g.cells()];
+    // the volume fraction of each cell of the region claimed by the bodies so far (a
+    // rank builds its box: the array spans the box, not the whole grid)
+    let reg = region.cloned().unwrap_or_else(|| std::array::from_fn(|a| 0..g.n[a]));
+    let (rx, ry) = (reg[0].len(), reg[1].len());
+    let at = |i: usize, j: usize, k: usize| (i - reg[0].start) + rx * ((j - reg[1].start) + ry * (k - reg[2].start));
+    let mut claimed = vec![0.0f64; reg.iter().map(|x| x.len()).product()];
     let vcell = g.cell_volume();
     for (bi, b) in s.target.bodies.iter().enumerate() {
         let m = &s.target.materials[b.material_index];
@@ -152,7 +157,7 @@ pub fn particles_in(s: &Scene, eos: &[EosModel], region: Option<&[std::ops::Rang
             for j in r[1].0..r[1].1 {
                 for i in r[0].0..r[0].1 {
                     let Some((f, cen)) = cell_cover(&g, b, i, j, k) else { continue };
-                    let c = g.idx(i, j, k);
+                    let c = at(i, j, k);
                     let f = f.min(1.0 - claimed[c]);
                     if f <= 1e-9 {
                         continue;

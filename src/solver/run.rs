@@ -144,6 +144,10 @@ struct Book {
     pulses: Vec<PulsePeaks>,
     criteria: CriteriaTracker,
     peak_maps: Vec<PeakMap>,
+    /// On a distributed state: the peak maps of the rank's box grid (own cells), gathered
+    /// onto rank 0 into `peak_maps` at the end of the run and for a checkpoint.
+    #[serde(skip)]
+    box_maps: Vec<PeakMap>,
     ke_peak: f64,
     initial_energy: f64,
     /// Kinetic energy removed by the between-pulse relaxations so far (J).
@@ -191,10 +195,10 @@ fn refresh_eos(st: &mut State, eos: &[EosModel], melt: &mut Vec<f64>) {
     }
 }
 
-/// Append a history row and update peaks, criteria and peak maps. `dist`: the state is a
-/// rank's part of a distributed one (its own particles and ghost copies): the values are
-/// reduced over the ranks.
-fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], cm: Option<&transfer::CellMatter>, dist: Option<&Distributed>) {
+/// Append a history row and update peaks, criteria and (with `maps`) the peak maps.
+/// `dist`: the state is a rank's part of a distributed one (its own particles and ghost
+/// copies): the values are reduced over the ranks and the maps kept on its box grid.
+fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], maps: bool, dist: Option<&Distributed>) {
     let p = &st.particles;
     let d = derive(p);
     let (tot, ke) = match dist {
@@ -283,31 +287,68 @@ fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], cm: Option<&tran
     pp.max_porosity = pp.max_porosity.max(por);
     book.ke_peak = book.ke_peak.max(ke);
     book.criteria.observe(s, &st.materials, p, &d, melt, st.time, st.pulse);
-    // keep maps of the worst instants
-    let keep = |name: &str, label: &str, book: &mut Book, q: &[f64], units: &str, cm: &transfer::CellMatter| {
-        let data = transfer::cell_max(&st.grid, p, q);
-        let data = dist.map_or(data.clone(), |ds| ds.assemble(&data, 1));
-        let f = Field { name: name.into(), units: units.into(), ncomp: 1, data };
-        let _ = cm;
-        match book.peak_maps.iter_mut().find(|m| m.field.name == name) {
+    // keep maps of the worst instants (a distributed state: of the rank's box grid; the
+    // decision is the same on every rank, from the reduced peaks)
+    let keep = |name: &str, label: &str, book: &mut Book, q: &[f64], units: &str| {
+        let (g, maps) = match dist {
+            Some(ds) => (ds.grid(), &mut book.box_maps),
+            None => (&st.grid, &mut book.peak_maps),
+        };
+        let f = Field { name: name.into(), units: units.into(), ncomp: 1, data: transfer::cell_max(g, p, q) };
+        match maps.iter_mut().find(|m| m.field.name == name) {
             Some(m) => {
                 m.time = st.time;
                 m.field = f;
             }
-            None => book.peak_maps.push(PeakMap { label: label.into(), time: st.time, field: f }),
+            None => maps.push(PeakMap { label: label.into(), time: st.time, field: f }),
         }
     };
-    if let Some(cm) = cm {
+    if maps {
         if tmax >= book.peaks.temperature && book.peaks.temperature_time == st.time {
-            keep("temperature", "temperature at its peak", book, &p.temperature, "K", cm);
+            keep("temperature", "temperature at its peak", book, &p.temperature, "K");
         }
         if p.strength.is_some() && vm > 0.0 && book.peaks.von_mises_time == st.time {
-            keep("von_mises", "von Mises stress at its peak", book, &d.von_mises, "Pa", cm);
+            keep("von_mises", "von Mises stress at its peak", book, &d.von_mises, "Pa");
         }
         if mp > 0.0 && mp >= book.peaks.max_principal {
-            keep("max_principal_stress", "largest principal stress at its peak", book, &d.max_principal, "Pa", cm);
+            keep("max_principal_stress", "largest principal stress at its peak", book, &d.max_principal, "Pa");
         }
     }
+}
+
+/// The peak maps of a distributed state's `book` on rank 0's whole grid: the box maps
+/// gathered from the ranks' own cells replace the whole-grid maps of the same name (kept
+/// before the state was scattered, after a restart); the other ranks get none. Every
+/// rank must call it.
+fn gathered_maps(book: &Book, ds: &Distributed) -> Result<Vec<PeakMap>, String> {
+    let mut out = book.peak_maps.clone();
+    for m in &book.box_maps {
+        let Some(data) = ds.gather_cells_root(&m.field.data, 1)? else { continue };
+        let f = Field { data, ..m.field.clone() };
+        match out.iter_mut().find(|w| w.field.name == m.field.name) {
+            Some(w) => *w = PeakMap { field: f, ..m.clone() },
+            None => out.push(PeakMap { field: f, ..m.clone() }),
+        }
+    }
+    Ok(if ds.comm().is_root() { out } else { vec![] })
+}
+
+/// The cell fields of a snapshot: on a distributed state computed on each rank's box grid
+/// and gathered onto rank 0 (the other ranks keep none: rank 0 writes the outputs).
+fn snapshot_fields(s: &Scene, plan: &Plan, st: &State, dist: Option<&Distributed>) -> Result<Vec<Field>, String> {
+    let Some(ds) = dist else {
+        let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
+        return Ok(fields_of(s, plan, st, &cm));
+    };
+    let g = ds.grid();
+    let cm = transfer::cell_matter(g, &st.particles, st.materials.len());
+    let mut out = vec![];
+    for f in fields_on(s, plan, g, &st.particles, st.deposited_per_cell.as_deref(), &cm) {
+        if let Some(data) = ds.gather_cells_root(&f.data, f.ncomp)? {
+            out.push(Field { data, ..f });
+        }
+    }
+    Ok(out)
 }
 
 /// The particle nearest to the centre of cell `c` within two cell diagonals: (squared
@@ -484,7 +525,8 @@ fn fresh_state(s: &Scene, plan: &Plan, eos: &[EosModel], dist: Option<&Distribut
         pulse: 0,
         deposited_energy: 0.0,
         escaped_energy: 0.0,
-        deposited_per_cell: plan.deposition.then(|| vec![0.0; grid.cells()]),
+        // a rank of a distributed run: its box grid's cells (`Distributed::scatter`)
+        deposited_per_cell: plan.deposition.then(|| vec![0.0; dist.map_or(grid.cells(), |d| d.grid().cells())]),
         boundary_energy_loss: 0.0,
     })
 }
@@ -567,12 +609,15 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                 pulses: vec![],
                 criteria: CriteriaTracker::new(s, plan.hydro),
                 peak_maps: vec![],
+                box_maps: vec![],
                 ke_peak: 0.0,
                 initial_energy: e0,
                 damped_energy: 0.0,
             };
-            let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
-            record(&mut b, s, &st, &melt, Some(&cm), ds);
+            if let Some(ds) = ds {
+                b.criteria.fatigue_on(ds.grid(), |v| ds.to_box(v, 1));
+            }
+            record(&mut b, s, &st, &melt, true, ds);
             b
         }
     };
@@ -584,7 +629,6 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     let cancelled = || opts.cancel.as_ref().map(|c| c.load(Ordering::Relaxed)).unwrap_or(false);
     // the copy a rejected step is undone from, filled before each step
     let mut backup = crate::particles::Particles::default();
-    let mut cm;
     let mut last_ck = (st.step, st.time, Instant::now());
 
     while prog.k < n_pulses {
@@ -611,6 +655,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         if let Some(ds) = dist.as_mut().filter(|d| dynamic_pulse && !d.active && st.time < t_end * (1.0 - 1e-12)) {
             let cache = dynamic.first().map(|h| h.cache()).unwrap_or_default();
             ds.scatter(&mut st, &cache);
+            book.criteria.fatigue_on(ds.grid(), |v| ds.to_box(v, 1));
             if let Some(h) = dynamic.first_mut().filter(|_| !parked) {
                 *h = Box::new(crate::parallel::dist::Parked::default());
                 parked = true;
@@ -647,11 +692,29 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
                     let (parts, cs) = ds.gather_root(&mut st.particles, false)?;
                     caches[0] = cs;
                     // each rank updated the specific energy deposited on its own cells
-                    let dep = st.deposited_per_cell.as_ref().map(|d| ds.assemble(d, 1));
-                    whole = Some(State { particles: parts, deposited_per_cell: dep, ..st.clone() });
+                    let dep = match st.deposited_per_cell.as_ref() {
+                        Some(d) => ds.gather_cells_root(d, 1)?,
+                        None => None,
+                    };
                     let mut b = book.clone();
-                    b.criteria = ds.merged_criteria(&book.criteria, s)?;
+                    b.criteria = ds.merged_criteria(&mut b.criteria, s)?;
+                    if let Some(f) = ds.gathered_fatigue(&b.criteria)? {
+                        b.criteria.set_whole_fatigue(f);
+                    }
+                    b.peak_maps = gathered_maps(&book, ds)?;
                     ck_book = Some(b);
+                    whole = Some(State {
+                        grid: st.grid.clone(),
+                        materials: st.materials.clone(),
+                        particles: parts,
+                        time: st.time,
+                        step: st.step,
+                        pulse: st.pulse,
+                        deposited_energy: st.deposited_energy,
+                        escaped_energy: st.escaped_energy,
+                        deposited_per_cell: dep,
+                        boundary_energy_loss: st.boundary_energy_loss,
+                    });
                 }
                 let extra = encode_extra(s, &p2, ck_book.as_ref().unwrap_or(&book), &snapshots, &caches)?;
                 if comm.is_root() {
@@ -800,19 +863,13 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             prog.since += 1;
             if prog.since >= prog.rec_every || snap_due || st.time >= t_end * (1.0 - 1e-12) {
                 prog.since = 0;
-                cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
                 let ds = dist.as_ref().filter(|d| d.active);
-                record(&mut book, s, &st, &melt, Some(&cm), ds);
+                record(&mut book, s, &st, &melt, true, ds);
                 if book.history.rows.len() > 4000 {
                     prog.rec_every = 4;
                 }
                 if snap_due {
-                    let mut fields = fields_of(s, &plan, &st, &cm);
-                    if let Some(ds) = ds {
-                        for f in fields.iter_mut() {
-                            f.data = ds.assemble(&f.data, f.ncomp);
-                        }
-                    }
+                    let fields = snapshot_fields(s, &plan, &st, ds)?;
                     snapshots.push(Snapshot { time: st.time, fields });
                     prog.next_snap += 1;
                 }
@@ -833,7 +890,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
         // a distributed state stays distributed between the pulses (cooling and
         // relaxation run on the ranks' boxes); the criteria are merged at every phase end
         if let Some(ds) = dist.as_ref().filter(|d| d.active) {
-            book.criteria = ds.merged_criteria(&book.criteria, s)?;
+            book.criteria = ds.merged_criteria(&mut book.criteria, s)?;
         }
         book.pulse.phase_time_s = phase_wall.elapsed().as_secs_f64();
         // cooling to the next pulse, then the matter is brought to rest in equilibrium
@@ -891,18 +948,12 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             }
             if thermal.is_some() || plan.hydro {
                 refresh_eos(&mut st, &eos, &mut melt);
-                cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
                 let ds = dist.as_ref().filter(|d| d.active);
-                record(&mut book, s, &st, &melt, Some(&cm), ds);
+                record(&mut book, s, &st, &melt, true, ds);
                 // snapshots asked for after the first dynamic phase: the state at the
                 // second pulse's start
                 while k == 0 && s.output.snapshots.get(prog.next_snap).is_some_and(|&ts| ts <= t_next * (1.0 + 1e-12)) {
-                    let mut fields = fields_of(s, &plan, &st, &cm);
-                    if let Some(ds) = ds {
-                        for f in fields.iter_mut() {
-                            f.data = ds.assemble(&f.data, f.ncomp);
-                        }
-                    }
+                    let fields = snapshot_fields(s, &plan, &st, ds)?;
                     snapshots.push(Snapshot { time: st.time, fields });
                     prog.next_snap += 1;
                 }
@@ -972,26 +1023,34 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
     // a distributed state is gathered onto rank 0, which writes the outputs; the energy
     // at the end is the ranks' own sums, so every rank has the balance and the verdict
     let mut e_end = None;
+    let mut peak_specific = None;
     if let Some(ds) = dist.as_mut().filter(|d| d.active) {
         e_end = Some(ds.sum(energies_in(&st.particles, &|i| ds.is_own(i)).0));
+        peak_specific = st.deposited_per_cell.as_ref().map(|d| ds.own_cells_max(d).max(0.0));
         drop(std::mem::take(&mut backup));
         let (parts, _) = ds.gather_root(&mut st.particles, true)?;
-        book.criteria = ds.merged_criteria(&book.criteria, s)?;
+        book.criteria = ds.merged_criteria(&mut book.criteria, s)?;
+        book.peak_maps = gathered_maps(&book, ds)?;
+        book.box_maps = vec![];
         st.particles = parts;
         // each rank updated the specific energy deposited on its own cells
-        if let Some(d) = st.deposited_per_cell.as_mut() {
-            *d = ds.assemble(d, 1);
+        if let Some(d) = st.deposited_per_cell.take() {
+            st.deposited_per_cell = ds.gather_cells_root(&d, 1)?;
         }
         ds.active = false;
     }
-    // final record
-    cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
-    let fields = fields_of(s, &plan, &st, &cm);
+    // final record: the cell fields on the rank that writes the outputs
+    let fields = if e_end.is_some() && !comm.is_root() {
+        vec![]
+    } else {
+        let cm = transfer::cell_matter(&st.grid, &st.particles, st.materials.len());
+        fields_of(s, &plan, &st, &cm)
+    };
     let runtime = prog.wall_before + wall.elapsed().as_secs_f64();
     let e_end = e_end.unwrap_or_else(|| energies(&st.particles).0);
     let balance = (e_end - book.initial_energy - st.deposited_energy + st.boundary_energy_loss + book.damped_energy) / (book.initial_energy.abs() + st.deposited_energy).max(1e-300);
     let threads = rayon::current_num_threads();
-    let peak_specific = st.deposited_per_cell.as_ref().map(|d| d.iter().cloned().fold(0.0f64, f64::max));
+    let peak_specific = peak_specific.or_else(|| st.deposited_per_cell.as_ref().map(|d| d.iter().cloned().fold(0.0f64, f64::max)));
     book.peaks.specific_energy = peak_specific.unwrap_or(0.0);
     let verdict = super::verdict_doc(s, &plan, &book.criteria, &book.peaks, &book.pulses, st.deposited_energy, book.damped_energy, balance, &grid, st.step, runtime, threads, steady_from);
     let provenance = Provenance {
@@ -1114,8 +1173,12 @@ fn mean_temperature(st: &State, dist: Option<&Distributed>) -> f64 {
 
 /// Cell fields of the state for results.h5 and the report.
 pub fn fields_of(s: &Scene, plan: &Plan, st: &State, cm: &transfer::CellMatter) -> Vec<Field> {
-    let g = &st.grid;
-    let p = &st.particles;
+    fields_on(s, plan, &st.grid, &st.particles, st.deposited_per_cell.as_deref(), cm)
+}
+
+/// [`fields_of`] of particles `p` on grid `g` (the whole grid, or a rank's box grid) with
+/// the specific energy deposited per cell of `g`, `dep`, and the cell matter `cm` of `g`.
+fn fields_on(s: &Scene, plan: &Plan, g: &crate::grid::Grid, p: &crate::particles::Particles, dep: Option<&[f64]>, cm: &transfer::CellMatter) -> Vec<Field> {
     let want = |n: &str| s.output.fields.is_empty() || s.output.fields.iter().any(|f| f == n);
     let mut out = vec![];
     let mut push = |name: &str, units: &str, data: Vec<f64>, ncomp: usize| {
@@ -1150,8 +1213,8 @@ pub fn fields_of(s: &Scene, plan: &Plan, st: &State, cm: &transfer::CellMatter) 
     if let Some(dm) = &p.damage {
         push("porosity", "m^3/kg", transfer::cell_average(g, p, &dm.vp, &cm.mass), 1);
     }
-    if let Some(dep) = &st.deposited_per_cell {
-        push("specific_energy_deposited", "J/kg", dep.clone(), 1);
+    if let Some(dep) = dep {
+        push("specific_energy_deposited", "J/kg", dep.to_vec(), 1);
     }
     push("material_id", "1", cm.material.iter().map(|&m| if m == transfer::VACUUM { -1.0 } else { m as f64 }).collect(), 1);
     out
@@ -1218,4 +1281,108 @@ pub fn now_rfc3339() -> String {
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = if m <= 2 { y + 1 } else { y };
     format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", sod / 3600, (sod / 60) % 60, sod % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::parallel::conduction::tests::{on_ranks, ThreadComm};
+    use std::rc::Rc;
+
+    /// The largest difference of two arrays relative to the largest |value| of `a`.
+    fn rel(a: &[f64], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len(), "array lengths");
+        let scale = a.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+        a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+    }
+
+    /// Every cell field, snapshot field and peak map of `b` against `a`: the worst
+    /// relative difference (names, times and shapes must agree).
+    fn worst(a: &Results, b: &Results) -> f64 {
+        let mut w = 0.0f64;
+        let fields = |x: &[Field], y: &[Field], w: &mut f64| {
+            assert_eq!(x.iter().map(|f| &f.name).collect::<Vec<_>>(), y.iter().map(|f| &f.name).collect::<Vec<_>>());
+            for (f, g) in x.iter().zip(y) {
+                *w = w.max(rel(&f.data, &g.data));
+            }
+        };
+        fields(&a.fields, &b.fields, &mut w);
+        assert_eq!(a.snapshots.len(), b.snapshots.len(), "snapshots");
+        for (x, y) in a.snapshots.iter().zip(&b.snapshots) {
+            assert_eq!(x.time, y.time);
+            fields(&x.fields, &y.fields, &mut w);
+        }
+        assert_eq!(a.peak_maps.len(), b.peak_maps.len(), "peak maps");
+        for (x, y) in a.peak_maps.iter().zip(&b.peak_maps) {
+            assert_eq!((&x.label, x.time), (&y.label, y.time));
+            w = w.max(rel(&x.field.data, &y.field.data));
+        }
+        w
+    }
+
+    /// A run on two thread ranks (distributed state: every cell array on a rank's box
+    /// grid, the deposited specific energy, peak maps and snapshots gathered onto rank 0
+    /// only) gives one rank's cell fields, snapshots and peak maps; its checkpoint (written
+    /// by rank 0 from the ranks' own cells) resumed on one rank gives them too.
+    #[test]
+    fn distributed_run_and_its_checkpoint_give_one_ranks_fields() {
+        // with the fatigue criterion: its cells on the ranks' boxes, gathered for the checkpoint
+        let sets = ["target.domain.cell=\"2 mm\"", "beam.pulses.count=2", "output.snapshots=[1e-7, 0.5]", "target.criteria.endurance_limit=\"2 MPa\""].map(String::from);
+        let s = crate::scene::load(&crate::scene::SceneInput::Default, &sets).unwrap();
+        let dir = std::env::temp_dir().join(format!("fpic-dist-ck-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (ck, ck1) = (dir.join("checkpoint.fpic"), dir.join("one.fpic"));
+        let every = Some(CheckpointEvery::Steps(25));
+        let one = run(&s, &RunOptions { checkpoint_path: Some(ck1.clone()), checkpoint_every: every.clone(), ..Default::default() }).unwrap();
+        let opts = RunOptions { checkpoint_path: Some(ck.clone()), checkpoint_every: every, ..Default::default() };
+        let runs = on_ranks(2, |comm| {
+            let previous = crate::parallel::set_world(Rc::new(ThreadComm { hub: comm.hub.clone(), rank: comm.rank }));
+            let out = run(&s, &opts).unwrap();
+            crate::parallel::set_world(previous);
+            out
+        });
+        let w = worst(&one.results, &runs[0].results);
+        eprintln!("2 thread ranks: fields, snapshots and peak maps within {w:.2e} of one rank");
+        assert!(w <= 1e-10, "rank 0's outputs {w:e} off one rank's");
+        assert!(runs[1].results.fields.is_empty() && runs[1].results.peak_maps.is_empty() && runs[1].results.snapshots.iter().all(|x| x.fields.is_empty()), "rank 1 holds no whole-grid field");
+        let margins = |v: &serde_json::Value| -> Vec<(String, f64)> {
+            v["criteria"].as_array().unwrap().iter().map(|c| (c["name"].as_str().unwrap().to_string(), c["margin"].as_f64().unwrap())).collect()
+        };
+        let m1 = margins(&one.verdict);
+        assert!(m1.iter().any(|(n, _)| n.contains("fatigue")), "a fatigue criterion in {m1:?}");
+        for r in &runs {
+            let m = margins(&r.verdict);
+            assert_eq!(m.len(), m1.len());
+            for ((n, a), (k, b)) in m1.iter().zip(&m) {
+                assert!(n == k && (a - b).abs() <= 1e-10 * a.abs().max(1.0), "criterion {n}: margin {b} vs one rank's {a}");
+            }
+            assert_eq!(r.verdict["verdict"], one.verdict["verdict"]);
+            let (a, b) = (one.verdict["peaks"]["specific_energy_J_per_kg"].as_f64().unwrap(), r.verdict["peaks"]["specific_energy_J_per_kg"].as_f64().unwrap());
+            assert!(a > 0.0 && (a - b).abs() <= 1e-12 * a, "peak specific energy {b} vs {a}");
+        }
+        // the last checkpoint of the distributed run, resumed on one rank
+        let (ck_state, _) = crate::io::checkpoint::read_checkpoint(&ck).unwrap();
+        assert!(ck_state.step > 0 && ck_state.deposited_per_cell.as_ref().is_some_and(|d| d.len() == ck_state.grid.cells()), "a whole-grid checkpoint");
+        // its fatigue cells: one rank's at the same step
+        let book_of = |p: &std::path::Path| {
+            let (st, extra) = crate::io::checkpoint::read_checkpoint(p).unwrap();
+            (st.step, decode_extra(&extra).unwrap().2)
+        };
+        let ((n1, b1), (n2, b2)) = (book_of(&ck1), book_of(&ck));
+        assert_eq!(n1, n2, "the last checkpoints are at the same step");
+        assert!(b1.criteria.fatigue_bodies() > 0 && b1.criteria.fatigue_bodies() == b2.criteria.fatigue_bodies());
+        for b in 0..b1.criteria.fatigue_bodies() {
+            let ((h1, l1), (h2, l2)) = (b1.criteria.fatigue_cells(b).unwrap(), b2.criteria.fatigue_cells(b).unwrap());
+            let w = rel(h1, h2).max(rel(l1, l2));
+            assert!(h1.iter().any(|&x| x > 0.0) && w <= 1e-10, "body {b}: fatigue cells of the checkpoint {w:e} off one rank's");
+        }
+        let resumed = run_resumable(&s, &RunOptions::default(), Some(&ck)).unwrap();
+        for ((n, a), (_, b)) in m1.iter().zip(&margins(&resumed.verdict)) {
+            assert!((a - b).abs() <= 1e-10 * a.abs().max(1.0), "resumed: criterion {n}: margin {b} vs {a}");
+        }
+        let w = worst(&one.results, &resumed.results);
+        eprintln!("its checkpoint (step {}) resumed on one rank: within {w:.2e}", ck_state.step);
+        assert!(w <= 1e-10, "resumed outputs {w:e} off one rank's");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

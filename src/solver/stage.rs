@@ -66,7 +66,9 @@ pub struct State {
     /// Beam energy carried out of the domain by rays so far (J).
     pub escaped_energy: f64,
     /// Specific energy deposited per cell, summed over pulses (J/kg): each deposit divided
-    /// by the mass of the cell when it was made. Only if deposition runs.
+    /// by the mass of the cell when it was made. Only if deposition runs. On a rank of a
+    /// distributed state (`parallel::dist`) the cells of its box grid, filled on its own
+    /// cells.
     pub deposited_per_cell: Option<Vec<f64>>,
     /// Net energy that crossed the outer boundary (J, positive = lost): radiation,
     /// convection, outflow. For the energy balance.

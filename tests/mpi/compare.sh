@@ -35,7 +35,7 @@ cases=(
   "thermal-pulse-train|tests/mpi/pulse-train.toml||600"
   "decay|tests/mpi/decay.toml||"
   "sod|validation/hydro-sod/scene.toml||"
-  "train||target.domain.cell=\"0.8 mm\";beam.pulses.count=2|"
+  "train||target.domain.cell=\"0.8 mm\";beam.pulses.count=2;output.snapshots=[1e-7, 0.5]|"
 )
 # a case asked for that is not in the list is an error, not a silent skip
 for want in "${only[@]}"; do
