@@ -19,7 +19,8 @@ pub struct BenchArgs {
     /// Hydro under mpirun (weak scaling): cells per rank along each axis (default 100).
     #[arg(long)]
     pub cells: Option<usize>,
-    /// Hydro under mpirun: timed steps (default 10).
+    /// Hydro under mpirun: timed steps (default 30; a 10-step run is ~3 s on the 2-core
+    /// VM, within its timer and load jitter).
     #[arg(long)]
     pub steps: Option<usize>,
 }
@@ -44,7 +45,7 @@ pub fn main(a: BenchArgs) -> i32 {
     }
     if crate::parallel::world().size() > 1 {
         // under mpirun: the weak-scaling hydro benchmark (the CLI admits only `hydro` and `thermal`)
-        return match crate::bench::hydro::run_weak(a.cells.unwrap_or(100).max(2 * crate::parallel::slab::HALO_GHOST + 2), a.steps.unwrap_or(10).max(1), a.threads.unwrap_or(1).max(1)) {
+        return match crate::bench::hydro::run_weak(a.cells.unwrap_or(100).max(2 * crate::parallel::slab::HALO_GHOST + 2), a.steps.unwrap_or(30).max(1), a.threads.unwrap_or(1).max(1)) {
             Ok(Some(r)) => {
                 println!("{}", serde_json::to_string(&r).unwrap_or_default());
                 0

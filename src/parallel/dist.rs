@@ -847,9 +847,9 @@ pub fn describe(grid: &Grid, ranks: usize, n: &[u32], strength: bool, damage: bo
     }
     s += "#     halo exchange in three phases (x, then y with the x ghosts, then z with the x and y ghosts); kept distributed across the pulses (between them the relaxation and the cooling run on the boxes); gathered onto rank 0 at the end of the run and for checkpoints (streamed: one rank's particles at a time)\n";
     s += if dims[0] * dims[1] > 1 {
-        "#     the conduction runs on the same blocks (parallel::block_conduction: a partitioned sweep along every cut axis); its temperature field is gathered whole on every rank after each step\n"
+        "#     the conduction runs on the same blocks (parallel::block_conduction: a partitioned sweep along every cut axis); between pulses on each rank's box, the own cells' changes sent to the neighbours' ghost cells\n"
     } else {
-        "#     the conduction runs on z slabs (parallel::conduction: the z sweep partitioned); its temperature field is gathered whole on every rank after each step\n"
+        "#     the conduction runs on z slabs (parallel::conduction: the z sweep partitioned); between pulses on each rank's box, the own cells' changes sent to the neighbours' ghost cells\n"
     };
     s
 }

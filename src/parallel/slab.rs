@@ -289,7 +289,7 @@ pub fn plan_axis(grid: &Grid, ranks: usize) -> Result<usize, String> {
 pub fn describe(grid: &Grid, ranks: usize, plan: &crate::solver::Plan, particles: usize) -> String {
     let mut s = format!("# stages under `mpirun -n {ranks} fpic run`:\n");
     if plan.hydro && super::dist::plan(grid, ranks).is_ok() {
-        s += "#   hydro: on the distributed state in the dynamic phases (below); the between-pulse relaxation replicated\n";
+        s += "#   hydro: on the distributed state in the dynamic phases and the between-pulse relaxation (below)\n";
     } else if plan.hydro {
         match plan_axis(grid, ranks) {
             Ok(a) => {
@@ -312,11 +312,11 @@ pub fn describe(grid: &Grid, ranks: usize, plan: &crate::solver::Plan, particles
     if plan.damage {
         s += "#   damage: replicated\n";
     }
-    if plan.thermal {
-        s += "#   thermal: replicated\n";
+    if plan.thermal && !(plan.hydro && super::dist::plan(grid, ranks).is_ok()) {
+        s += "#   thermal: the state replicated, the conduction decomposed (z slabs or blocks), its temperature field gathered on every rank after each step\n";
     }
     s += if plan.hydro && super::dist::plan(grid, ranks).is_ok() {
-        "#   diagnostics, histories, verdict: reduced over the ranks in the dynamic phases, replicated between them; output written by rank 0\n"
+        "#   diagnostics, histories, verdict: reduced over the ranks; cell fields (deposited energy, peak maps, snapshots) on each rank's box, gathered onto rank 0, which writes the output\n"
     } else {
         "#   diagnostics, histories, verdict: replicated (identical on every rank); output written by rank 0\n"
     };
