@@ -163,6 +163,11 @@ pub struct PulsePeaks {
     pub cooling_steps: usize,
     #[serde(default)]
     pub cooling_halvings: usize,
+    /// A bound on the cooling's time error (K, the largest over the particles):
+    /// Richardson against the plan with every step halved, for order ≥ 1
+    /// (`stages::ThermalStage::time_error`); evaluated for the run's first cooling.
+    #[serde(default)]
+    pub cooling_time_error_bound_K: Option<f64>,
 }
 
 /// Global peaks for verdict.json.

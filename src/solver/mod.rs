@@ -96,7 +96,11 @@ pub fn verdict_doc(
                     m.insert("end_mean_temperature_K".into(), p.end_mean_temperature_K.into());
                     m.insert("residual_von_mises_Pa".into(), p.residual_von_mises_Pa.into());
                     if p.cooling_steps > 0 {
-                        m.insert("cooling".into(), serde_json::json!({ "steps": p.cooling_steps, "halved": p.cooling_halvings }));
+                        let mut c = serde_json::json!({ "steps": p.cooling_steps, "halved": p.cooling_halvings });
+                        if let Some(e) = p.cooling_time_error_bound_K {
+                            c["time_error_bound_K"] = e.into();
+                        }
+                        m.insert("cooling".into(), c);
                     }
                     if let Some(r) = &p.relaxation {
                         m.insert("relaxation".into(), serde_json::to_value(r).unwrap_or_default());

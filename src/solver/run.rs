@@ -900,12 +900,19 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if let Some(th) = thermal.as_mut() {
                 let dur = t_next - st.time;
                 let before = th.halvings;
+                // the run's first cooling: its time error, from the plan with halved steps
+                let start = book.pulses.is_empty().then(|| st.clone());
+                let steps = s.numerics.thermal_steps;
                 book.pulse.cooling_steps = match dist.as_mut().filter(|d| d.active) {
                     // the ghost copies are refreshed from their owners at its end
-                    Some(ds) => th.cool_distributed(&mut st, ds, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
-                    None => th.cool(&mut st, dur, s.numerics.thermal_steps).map_err(|e| e.to_string())?,
+                    Some(ds) => th.cool_distributed(&mut st, ds, dur, steps).map_err(|e| e.to_string())?,
+                    None => th.cool(&mut st, dur, steps).map_err(|e| e.to_string())?,
                 };
                 book.pulse.cooling_halvings = th.halvings - before;
+                if let Some(start) = start {
+                    let ds = dist.as_mut().filter(|d| d.active);
+                    book.pulse.cooling_time_error_bound_K = Some(th.time_error(start, &st, dur, steps, ds).map_err(|e| e.to_string())?);
+                }
             }
             st.time = t_next;
             if plan.hydro {
@@ -1349,6 +1356,15 @@ mod tests {
             v["criteria"].as_array().unwrap().iter().map(|c| (c["name"].as_str().unwrap().to_string(), c["margin"].as_f64().unwrap())).collect()
         };
         let m1 = margins(&one.verdict);
+        // the first cooling's time-error bound, on one rank and reduced over two
+        let bound = |v: &serde_json::Value| v["pulses"][0]["cooling"]["time_error_bound_K"].as_f64();
+        let b1 = bound(&one.verdict).expect("a time-error bound for the first cooling");
+        assert!(b1 > 0.0 && b1 < 50.0, "time-error bound {b1} K");
+        eprintln!("first cooling: time-error bound {b1:.4e} K");
+        for r in &runs {
+            let b = bound(&r.verdict).unwrap();
+            assert!((b - b1).abs() <= 1e-9 * b1, "distributed time-error bound {b} K against one rank's {b1} K");
+        }
         assert!(m1.iter().any(|(n, _)| n.contains("fatigue")), "a fatigue criterion in {m1:?}");
         for r in &runs {
             let m = margins(&r.verdict);

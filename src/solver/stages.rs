@@ -235,12 +235,7 @@ impl ThermalStage {
     /// so the steep gradients just after a pulse get short steps.
     /// Returns the steps taken (more than `steps` where steps were halved).
     pub fn cool(&mut self, st: &mut State, duration: f64, steps: usize) -> Result<usize, StageError> {
-        let g = st.grid.clone();
-        let mut taken = 0;
-        for dt in cooling_steps(duration, steps) {
-            taken += self.step_on(&g, st, dt, None)?;
-        }
-        Ok(taken)
+        self.cool_plan(st, &cooling_steps(duration, steps), None)
     }
 
     /// [`ThermalStage::cool`] on a distributed state (`parallel::dist`): the same steps,
@@ -248,15 +243,68 @@ impl ThermalStage {
     /// owners (`Distributed::exchange`; the particles did not move, so the hydro's cell
     /// ranges hold), so that the state leaves the cooling with exact ghosts.
     pub fn cool_distributed(&mut self, st: &mut State, ds: &mut Distributed, duration: f64, steps: usize) -> Result<usize, StageError> {
-        let dts = cooling_steps(duration, steps);
+        self.cool_plan(st, &cooling_steps(duration, steps), Some(ds))
+    }
+
+    /// The steps `dts` one after the other, on the whole grid or (`ds`) the rank's box.
+    fn cool_plan(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
         let mut taken = 0;
-        for &dt in &dts {
-            taken += self.run_distributed(st, ds, dt)?;
-        }
-        if !dts.is_empty() {
-            ds.exchange(st).map_err(StageError::Fatal)?;
+        match ds {
+            None => {
+                let g = st.grid.clone();
+                for &dt in dts {
+                    taken += self.step_on(&g, st, dt, None)?;
+                }
+            }
+            Some(ds) => {
+                for &dt in dts {
+                    taken += self.run_distributed(st, ds, dt)?;
+                }
+                if !dts.is_empty() {
+                    ds.exchange(st).map_err(StageError::Fatal)?;
+                }
+            }
         }
         Ok(taken)
+    }
+
+    /// The time error of a cooling (K, Richardson): `before` is the state the cooling of
+    /// [`ThermalStage::cool`] (`duration`, `steps`) started from and `after` its result;
+    /// `before` is cooled again with every step of the plan halved, and the plan's error
+    /// is bounded by 2 max |T_plan − T_halved| over the (own) particles — the Richardson
+    /// estimate for order 1, an upper bound for any order ≥ 1: the conduction is second
+    /// order in time (Douglas–Gunn on Crank–Nicolson; the estimate is then 1.5× the
+    /// error), but the particle–cell transfer of each step is first order where a
+    /// particle straddles cells (a particle lying in one cell, as after the remap, does
+    /// not). Costs twice the cooling; leaves the stage as it was (its halving count; the
+    /// conduction keeps no history across a field it did not return). `before` is
+    /// consumed.
+    pub fn time_error(&mut self, mut before: State, after: &State, duration: f64, steps: usize, ds: Option<&mut Distributed>) -> Result<f64, StageError> {
+        let plan = cooling_steps(duration, steps);
+        let halved: Vec<f64> = plan.iter().flat_map(|&dt| [0.5 * dt, dt - 0.5 * dt]).collect();
+        let halvings = self.halvings;
+        let (a, b) = (&after.particles, &before.particles);
+        if a.len() != b.len() {
+            return Err(StageError::Fatal("thermal time error: the states differ".into()));
+        }
+        let ds = match ds {
+            Some(ds) => {
+                self.cool_plan(&mut before, &halved, Some(&mut *ds))?;
+                Some(&*ds)
+            }
+            None => {
+                self.cool_plan(&mut before, &halved, None)?;
+                None
+            }
+        };
+        self.halvings = halvings;
+        let (a, b) = (&after.particles, &before.particles);
+        let own = |i: usize| ds.is_none_or(|d| d.is_own(i));
+        let mut worst = [(0..a.len()).filter(|&i| own(i)).map(|i| (a.temperature[i] - b.temperature[i]).abs()).fold(0.0f64, f64::max)];
+        if let Some(d) = ds {
+            d.maxes(&mut worst);
+        }
+        Ok(2.0 * worst[0])
     }
 
     /// [`Stage::run`] on a distributed state between pulses (issue 9): `st.particles` is
@@ -426,13 +474,18 @@ impl ThermalStage {
 }
 
 /// The steps of a cooling of `duration` (s) in `steps` implicit steps growing
-/// geometrically (ratio 1.5), the last one ending at `duration` exactly; none for a
-/// duration ≤ 0.
+/// geometrically, the last one ending at `duration` exactly; none for a duration ≤ 0.
+/// The ratio is 1.5 up to 20 steps (the default plan: its last step a third of the
+/// duration) and 1.5^(20/steps) above, so that the last-to-first step ratio stays
+/// 1.5¹⁹ and every step shrinks as 1/steps: the plan converges at the scheme's order as
+/// `numerics.thermal_steps` grows. (With the ratio fixed at 1.5 more steps only added
+/// ever shorter first steps: the last steps, and the time error, stayed the same —
+/// 2.15 K at 20, 40 or 80 steps in the test below — and 1.5ⁿ overflowed past n ≈ 1750.)
 fn cooling_steps(duration: f64, steps: usize) -> Vec<f64> {
     if duration <= 0.0 {
         return Vec::new();
     }
-    let r: f64 = 1.5;
+    let r: f64 = if steps <= 20 { 1.5 } else { 1.5f64.powf(20.0 / steps as f64) };
     let n = steps.max(1) as i32;
     let dt0 = duration * (r - 1.0) / (r.powi(n) - 1.0);
     let mut t = 0.0;
@@ -717,6 +770,65 @@ mod thermal_stage_tests {
             cs.push(cs[cs.len() - 1] + c);
         }
         (State::at_rest(g, vec![m], p), cs)
+    }
+
+    /// The cooling's time error (`ThermalStage::time_error`, Richardson with the plan's
+    /// steps halved) against the error measured on a reference of the same plan halved
+    /// five times (640 steps): a graphite block with a 1900 K hot spot over 400 K (k(T),
+    /// Cp(T): Picard to 1e-10), radiating faces, 0.1 s (the spot spreads over ~4 mm) in
+    /// 20, 40 and 80 geometric steps ([`cooling_steps`]). With one particle centred in
+    /// each cell (as after a remap) the error falls at second order (measured 2.15, 0.569,
+    /// 0.148 K: orders 1.92, 1.95) and the bound is 1.5× it; with particles straddling 8
+    /// cells each (`block_state`) the particle–cell transfer makes it first order (35.1,
+    /// 16.8, 6.6 K: 1.06, 1.35) and the bound is 1.1–1.3× it. The bound is never below the
+    /// error, nor above twice it.
+    #[test]
+    fn cooling_time_error_bound_holds_and_converges() {
+        let g = Grid::new([0.0; 3], [1e-3; 3], [14, 12, 12]);
+        let m = library::graphite();
+        let cu = CaloricCurve::new(&m);
+        let mut p = Particles::default();
+        for k in 1..11 {
+            for j in 1..11 {
+                for i in 1..13 {
+                    let x = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, (k as f64 + 0.5) * 1e-3];
+                    let r2: f64 = (0..3).map(|a| (x[a] * 1e3 - 0.5 * g.n[a] as f64).powi(2)).sum();
+                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], 400.0 + 1500.0 * (-r2 / 6.0).exp());
+                }
+            }
+        }
+        let centred = State::at_rest(g, vec![m], p);
+        let (straddling, _) = block_state([14, 12, 12]);
+        let mut params = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
+        params.picard_tol = 1e-10;
+        let halve = |p: &[f64]| -> Vec<f64> { p.iter().flat_map(|&dt| [0.5 * dt, dt - 0.5 * dt]).collect() };
+        let dur = 0.1;
+        for (name, st0, min_order) in [("centred", centred, 1.8), ("straddling", straddling, 0.95)] {
+            let props = crate::thermal::ThermalProps::all(&st0.materials).unwrap();
+            let make = || ThermalStage::with(Conduction::new(&st0.grid, params.clone()).unwrap().into(), props.clone(), &params);
+            let mut plan = cooling_steps(dur, 20);
+            for _ in 0..5 {
+                plan = halve(&plan);
+            }
+            let mut rf = st0.clone();
+            make().cool_plan(&mut rf, &plan, None).unwrap();
+            let mut errs = vec![];
+            for n in [20, 40, 80] {
+                let mut th = make();
+                let mut st = st0.clone();
+                th.cool(&mut st, dur, n).unwrap();
+                let bound = th.time_error(st0.clone(), &st, dur, n, None).unwrap();
+                let err = (0..st.particles.len()).map(|i| (st.particles.temperature[i] - rf.particles.temperature[i]).abs()).fold(0.0f64, f64::max);
+                eprintln!("{name}, {n} steps: time error bound {bound:.4e} K, measured against 640 steps {err:.4e} K (ratio {:.3})", bound / err);
+                assert!(err > 1e-6 && bound >= err && bound <= 2.0 * err, "{name}, {n} steps: bound {bound:e} K against the measured {err:e} K");
+                errs.push(err);
+            }
+            for w in errs.windows(2) {
+                let order = (w[0] / w[1]).log2();
+                eprintln!("{name}: order {order:.2} in time");
+                assert!(order >= min_order, "{name}: order {order:.2} in time");
+            }
+        }
     }
 
     /// The cooling of a distributed state (`run_distributed` through `cool_distributed`)
