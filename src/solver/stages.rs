@@ -546,15 +546,22 @@ mod thermal_stage_tests {
     /// 5³ graphite particles of one cell size, offset so that each straddles 8 cells of a
     /// 6³ grid; the two x-first layers at 1500 K if `hot`, the rest at 500 K.
     fn state(hot: bool) -> State {
-        let g = Grid::new([0.0; 3], [1e-3; 3], [6, 6, 6]);
+        lattice([6, 6, 6], [0..5, 0..5, 0..5], 0.8, |c, _| if hot && c[0] < 2 { 1500.0 } else { 500.0 })
+    }
+
+    /// Graphite particles of one cell size (1 mm cells on an `n` grid), one per cell of
+    /// `cells` (x fastest), each at `offset` of a cell from its cell's lower corner (0.5:
+    /// centred, else straddling 8 cells), at temperature `t(cell, centre)`.
+    fn lattice(n: [usize; 3], cells: [std::ops::Range<usize>; 3], offset: f64, t: impl Fn([usize; 3], [f64; 3]) -> f64) -> State {
+        let g = Grid::new([0.0; 3], [1e-3; 3], n);
         let m = library::graphite();
         let cu = CaloricCurve::new(&m);
         let mut p = Particles::default();
-        for k in 0..5 {
-            for j in 0..5 {
-                for i in 0..5 {
-                    let x = [(i as f64 + 0.8) * 1e-3, (j as f64 + 0.8) * 1e-3, (k as f64 + 0.8) * 1e-3];
-                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], if hot && i < 2 { 1500.0 } else { 500.0 });
+        for k in cells[2].clone() {
+            for j in cells[1].clone() {
+                for i in cells[0].clone() {
+                    let x = [(i as f64 + offset) * 1e-3, (j as f64 + offset) * 1e-3, (k as f64 + offset) * 1e-3];
+                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], t([i, j, k], x));
                 }
             }
         }
@@ -784,21 +791,10 @@ mod thermal_stage_tests {
     /// error, nor above twice it.
     #[test]
     fn cooling_time_error_bound_holds_and_converges() {
-        let g = Grid::new([0.0; 3], [1e-3; 3], [14, 12, 12]);
-        let m = library::graphite();
-        let cu = CaloricCurve::new(&m);
-        let mut p = Particles::default();
-        for k in 1..11 {
-            for j in 1..11 {
-                for i in 1..13 {
-                    let x = [(i as f64 + 0.5) * 1e-3, (j as f64 + 0.5) * 1e-3, (k as f64 + 0.5) * 1e-3];
-                    let r2: f64 = (0..3).map(|a| (x[a] * 1e3 - 0.5 * g.n[a] as f64).powi(2)).sum();
-                    push_graphite(&mut p, &m, &cu, x, [1e-3; 3], 400.0 + 1500.0 * (-r2 / 6.0).exp());
-                }
-            }
-        }
-        let centred = State::at_rest(g, vec![m], p);
-        let (straddling, _) = block_state([14, 12, 12]);
+        let n = [14, 12, 12];
+        let spot = |x: [f64; 3]| 400.0 + 1500.0 * (-(0..3).map(|a| (x[a] * 1e3 - 0.5 * n[a] as f64).powi(2)).sum::<f64>() / 6.0).exp();
+        let centred = lattice(n, [1..13, 1..11, 1..11], 0.5, |_, x| spot(x));
+        let (straddling, _) = block_state(n);
         let mut params = ThermalParams::uniform(BoundaryCondition::Radiative { emissivity: None, t_inf: 300.0 });
         params.picard_tol = 1e-10;
         let halve = |p: &[f64]| -> Vec<f64> { p.iter().flat_map(|&dt| [0.5 * dt, dt - 0.5 * dt]).collect() };
