@@ -1111,15 +1111,35 @@ fn relax_to_zero_pressure(st: &mut State, eos: &[EosModel]) {
             let e = p.internal_energy(i);
             let f = |r: f64| m.eval(r, e).p;
             let (mut lo, mut hi) = (0.7 * rho, 1.3 * rho);
-            if f(lo) > 0.0 || f(hi) < 0.0 {
+            let (mut f_lo, mut f_hi) = (f(lo), f(hi));
+            if f_lo > 0.0 || f_hi < 0.0 {
                 return rho; // no root nearby: leave the particle as it is
             }
-            for _ in 0..60 {
-                let mid = 0.5 * (lo + hi);
-                if f(mid) > 0.0 {
-                    hi = mid
+            // the Illinois variant of regula falsi on the bracket (superlinear, the
+            // bracket kept; was 60 bisections, the cost of a deposition-only pulse's
+            // expansion): to 1e-15 of ρ, bisecting when the secant leaves the bracket
+            let mut last = 0;
+            for _ in 0..100 {
+                let mut x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
+                if !(x > lo && x < hi) {
+                    x = 0.5 * (lo + hi);
+                }
+                let fx = f(x);
+                if fx > 0.0 {
+                    (hi, f_hi) = (x, fx);
+                    if last == 1 {
+                        f_lo *= 0.5;
+                    }
+                    last = 1;
                 } else {
-                    lo = mid
+                    (lo, f_lo) = (x, fx);
+                    if last == -1 {
+                        f_hi *= 0.5;
+                    }
+                    last = -1;
+                }
+                if fx == 0.0 || hi - lo <= 1e-15 * rho {
+                    return x;
                 }
             }
             0.5 * (lo + hi)

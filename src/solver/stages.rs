@@ -152,6 +152,12 @@ pub struct ThermalStage {
     /// the conductivity scaled by the fill levels 2^(−b/8), b = 1..=[`FILL_LEVELS`] (see
     /// [`conduction_material`]); built for the state's material count.
     partial: Vec<crate::material::Material>,
+    /// During a cooling ([`ThermalStage::cool_plan`]: the particles do not move, only their
+    /// energy and temperature change) the cell matter and the conduction's material per
+    /// cell of its first step, reused by the others (the same values: 2 of the 4 particle
+    /// passes of a step saved).
+    held: Option<std::sync::Arc<(transfer::CellMatter, Vec<u16>)>>,
+    hold: bool,
 }
 
 /// Fill levels of partial cells, 8 per octave: down to a fill of 2⁻²⁰ ≈ 1e-6.
@@ -215,7 +221,7 @@ impl ThermalStage {
         use crate::thermal::adi::BoundaryCondition;
         let amb: Vec<f64> = params.domain.iter().chain(std::iter::once(&params.surface)).filter(|b| **b != BoundaryCondition::Insulated).map(|b| b.ambient()).collect();
         let env = (!amb.is_empty()).then(|| [amb.iter().cloned().fold(f64::INFINITY, f64::min), amb.iter().cloned().fold(f64::NEG_INFINITY, f64::max)]);
-        ThermalStage { cond, props, env, halvings: 0, partial: Vec::new() }
+        ThermalStage { cond, props, env, halvings: 0, partial: Vec::new(), held: None, hold: false }
     }
 
     pub fn new(s: &Scene) -> Result<ThermalStage, String> {
@@ -248,6 +254,13 @@ impl ThermalStage {
 
     /// The steps `dts` one after the other, on the whole grid or (`ds`) the rank's box.
     fn cool_plan(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
+        self.hold = true;
+        let r = self.cool_plan_held(st, dts, ds);
+        (self.hold, self.held) = (false, None);
+        r
+    }
+
+    fn cool_plan_held(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
         let mut taken = 0;
         match ds {
             None => {
@@ -360,19 +373,31 @@ impl ThermalStage {
     /// bounds (see [`ThermalStage::step_on`]) changes nothing and returns why (the same on
     /// every rank).
     fn attempt(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<Option<String>, StageError> {
-        let cm = transfer::cell_matter(g, &st.particles, st.materials.len());
-        let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
         // partial cells conduct with their fill's share of k (`conduction_material`)
         let nm = st.materials.len();
         if self.partial.len() != nm * (FILL_LEVELS + 1) {
             self.partial = partial_materials(&st.materials).unwrap_or_default();
         }
-        let (cmat, mats): (Vec<u16>, &[crate::material::Material]) = if self.partial.is_empty() {
-            (cm.material.clone(), &st.materials)
-        } else {
-            let fill = transfer::cell_fill(g, &st.particles);
-            (cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect(), &self.partial)
+        let held = match self.held.clone().filter(|h| self.hold && h.0.mass.len() == g.cells()) {
+            Some(h) => h,
+            None => {
+                let cm = transfer::cell_matter(g, &st.particles, nm);
+                let cmat = if self.partial.is_empty() {
+                    cm.material.clone()
+                } else {
+                    let fill = transfer::cell_fill(g, &st.particles);
+                    cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect()
+                };
+                let h = std::sync::Arc::new((cm, cmat));
+                if self.hold {
+                    self.held = Some(h.clone());
+                }
+                h
+            }
         };
+        let (cm, cmat) = (&held.0, &held.1);
+        let mats: &[crate::material::Material] = if self.partial.is_empty() { &st.materials } else { &self.partial };
+        let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
         // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de_of = |c: usize, t_new: f64| {
             let m = cm.material[c];
