@@ -195,10 +195,10 @@ fn refresh_eos(st: &mut State, eos: &[EosModel], melt: &mut Vec<f64>) {
     }
 }
 
-/// Append a history row and update peaks, criteria and (with `maps`) the peak maps.
-/// `dist`: the state is a rank's part of a distributed one (its own particles and ghost
-/// copies): the values are reduced over the ranks and the maps kept on its box grid.
-fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], maps: bool, dist: Option<&Distributed>) {
+/// Append a history row and update peaks, criteria and the peak maps. `dist`: the state
+/// is a rank's part of a distributed one (its own particles and ghost copies): the values
+/// are reduced over the ranks and the maps kept on its box grid.
+fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], dist: Option<&Distributed>) {
     let p = &st.particles;
     let d = derive(p);
     let (tot, ke) = match dist {
@@ -303,16 +303,14 @@ fn record(book: &mut Book, s: &Scene, st: &State, melt: &[f64], maps: bool, dist
             None => maps.push(PeakMap { label: label.into(), time: st.time, field: f }),
         }
     };
-    if maps {
-        if tmax >= book.peaks.temperature && book.peaks.temperature_time == st.time {
-            keep("temperature", "temperature at its peak", book, &p.temperature, "K");
-        }
-        if p.strength.is_some() && vm > 0.0 && book.peaks.von_mises_time == st.time {
-            keep("von_mises", "von Mises stress at its peak", book, &d.von_mises, "Pa");
-        }
-        if mp > 0.0 && mp >= book.peaks.max_principal {
-            keep("max_principal_stress", "largest principal stress at its peak", book, &d.max_principal, "Pa");
-        }
+    if tmax >= book.peaks.temperature && book.peaks.temperature_time == st.time {
+        keep("temperature", "temperature at its peak", book, &p.temperature, "K");
+    }
+    if p.strength.is_some() && vm > 0.0 && book.peaks.von_mises_time == st.time {
+        keep("von_mises", "von Mises stress at its peak", book, &d.von_mises, "Pa");
+    }
+    if mp > 0.0 && mp >= book.peaks.max_principal {
+        keep("max_principal_stress", "largest principal stress at its peak", book, &d.max_principal, "Pa");
     }
 }
 
@@ -617,7 +615,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if let Some(ds) = ds {
                 b.criteria.fatigue_on(ds.grid(), |v| ds.to_box(v, 1));
             }
-            record(&mut b, s, &st, &melt, true, ds);
+            record(&mut b, s, &st, &melt, ds);
             b
         }
     };
@@ -864,7 +862,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if prog.since >= prog.rec_every || snap_due || st.time >= t_end * (1.0 - 1e-12) {
                 prog.since = 0;
                 let ds = dist.as_ref().filter(|d| d.active);
-                record(&mut book, s, &st, &melt, true, ds);
+                record(&mut book, s, &st, &melt, ds);
                 if book.history.rows.len() > 4000 {
                     prog.rec_every = 4;
                 }
@@ -956,7 +954,7 @@ pub fn run_resumable(s_in: &Scene, opts: &RunOptions, restart: Option<&std::path
             if thermal.is_some() || plan.hydro {
                 refresh_eos(&mut st, &eos, &mut melt);
                 let ds = dist.as_ref().filter(|d| d.active);
-                record(&mut book, s, &st, &melt, true, ds);
+                record(&mut book, s, &st, &melt, ds);
                 // snapshots asked for after the first dynamic phase: the state at the
                 // second pulse's start
                 while k == 0 && s.output.snapshots.get(prog.next_snap).is_some_and(|&ts| ts <= t_next * (1.0 + 1e-12)) {
