@@ -292,24 +292,15 @@ impl ThermalStage {
     /// not). Costs twice the cooling; leaves the stage as it was (its halving count; the
     /// conduction keeps no history across a field it did not return). `before` is
     /// consumed.
-    pub fn time_error(&mut self, mut before: State, after: &State, duration: f64, steps: usize, ds: Option<&mut Distributed>) -> Result<f64, StageError> {
+    pub fn time_error(&mut self, mut before: State, after: &State, duration: f64, steps: usize, mut ds: Option<&mut Distributed>) -> Result<f64, StageError> {
         let plan = cooling_steps(duration, steps);
         let halved: Vec<f64> = plan.iter().flat_map(|&dt| [0.5 * dt, dt - 0.5 * dt]).collect();
         let halvings = self.halvings;
-        let (a, b) = (&after.particles, &before.particles);
-        if a.len() != b.len() {
+        if after.particles.len() != before.particles.len() {
             return Err(StageError::Fatal("thermal time error: the states differ".into()));
         }
-        let ds = match ds {
-            Some(ds) => {
-                self.cool_plan(&mut before, &halved, Some(&mut *ds))?;
-                Some(&*ds)
-            }
-            None => {
-                self.cool_plan(&mut before, &halved, None)?;
-                None
-            }
-        };
+        self.cool_plan(&mut before, &halved, ds.as_deref_mut())?;
+        let ds = ds.as_deref();
         self.halvings = halvings;
         let (a, b) = (&after.particles, &before.particles);
         let own = |i: usize| ds.is_none_or(|d| d.is_own(i));
