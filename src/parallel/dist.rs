@@ -568,13 +568,7 @@ impl Distributed {
         }
         let own_local = self.halo.block.own_local();
         if self.comm.rank() != 0 {
-            let mut b = Vec::with_capacity(8 * ncomp * block::volume(&own_local));
-            for row in block::rows(&self.lg, &own_local) {
-                for x in &v[row.start * ncomp..row.end * ncomp] {
-                    b.extend_from_slice(&x.to_le_bytes());
-                }
-            }
-            self.comm.exchange_bytes(Some(0), &b, None);
+            self.comm.exchange_bytes(Some(0), &pack_cells(&self.lg, &own_local, v, ncomp), None);
             return Ok(None);
         }
         let g = &self.whole;
@@ -584,16 +578,7 @@ impl Distributed {
         }
         for (r, b) in self.halo.blocks.blocks.iter().enumerate().skip(1) {
             let msg = self.comm.exchange_bytes(None, &[], Some(r));
-            let want = 8 * ncomp * block::volume(&b.own());
-            if msg.len() != want {
-                return Err(format!("distributed state: rank {r} sent a cell field of {} bytes, expected {want}", msg.len()));
-            }
-            let mut it = msg.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
-            for row in block::rows(g, &b.own()) {
-                for (o, x) in out[row.start * ncomp..row.end * ncomp].iter_mut().zip(&mut it) {
-                    *o = x;
-                }
-            }
+            unpack_cells(g, &b.own(), &msg, &mut out, ncomp).map_err(|want| format!("distributed state: rank {r} sent a cell field of {} bytes, expected {want}", msg.len()))?;
         }
         Ok(Some(out))
     }
@@ -668,31 +653,11 @@ impl Distributed {
             if lower.is_none() && upper.is_none() {
                 continue;
             }
-            let [to_lower, to_upper] = std::array::from_fn(|side| {
-                let mut b = Vec::new();
-                if let Some(reg) = blocks.region(r, a, side, false) {
-                    b.reserve(8 * ncomp * block::volume(&reg));
-                    for c in block::rows(lg, &reg) {
-                        for x in &v[c.start * ncomp..c.end * ncomp] {
-                            b.extend_from_slice(&x.to_le_bytes());
-                        }
-                    }
-                }
-                b
-            });
+            let [to_lower, to_upper] = std::array::from_fn(|side| blocks.region(r, a, side, false).map_or_else(Vec::new, |reg| pack_cells(lg, &reg, v, ncomp)));
             self.comm.neighbour_exchange(lower, &to_lower, upper, &to_upper, &mut from_lower, &mut from_upper);
             for (side, msg) in [(0, &from_lower), (1, &from_upper)] {
                 let Some(reg) = blocks.region(r, a, side, true) else { continue };
-                let want = 8 * ncomp * block::volume(&reg);
-                if msg.len() != want {
-                    return Err(format!("distributed state: a cell halo message of {} bytes from the {} neighbour along {}, expected {want}", msg.len(), ["lower", "upper"][side], ["x", "y", "z"][a]));
-                }
-                let mut it = msg.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
-                for c in block::rows(lg, &reg) {
-                    for x in &mut v[c.start * ncomp..c.end * ncomp] {
-                        *x = it.next().unwrap_or(f64::NAN);
-                    }
-                }
+                unpack_cells(lg, &reg, msg, v, ncomp).map_err(|want| format!("distributed state: a cell halo message of {} bytes from the {} neighbour along {}, expected {want}", msg.len(), ["lower", "upper"][side], ["x", "y", "z"][a]))?;
             }
         }
         Ok(())
@@ -702,6 +667,34 @@ impl Distributed {
     pub fn store_bytes(p: &Particles) -> usize {
         p.mass.capacity() * 8 * (15 + p.strength.as_ref().map_or(0, |_| 7) + p.damage.as_ref().map_or(0, |_| 2)) + p.body.capacity() * 4 + p.damage.as_ref().map_or(0, |d| d.fractured.capacity())
     }
+}
+
+/// The cells of region `r` of a cell field `v` on grid `g` (`ncomp` values a cell), row by
+/// row in the grid's order, as little-endian bytes (8 a value).
+fn pack_cells(g: &Grid, r: &Region, v: &[f64], ncomp: usize) -> Vec<u8> {
+    let mut b = Vec::with_capacity(8 * ncomp * block::volume(r));
+    for row in block::rows(g, r) {
+        for x in &v[row.start * ncomp..row.end * ncomp] {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    b
+}
+
+/// A [`pack_cells`] message of region `r` written into `v`; Err(the expected length) if
+/// it does not hold exactly those cells.
+fn unpack_cells(g: &Grid, r: &Region, msg: &[u8], v: &mut [f64], ncomp: usize) -> Result<(), usize> {
+    let want = 8 * ncomp * block::volume(r);
+    if msg.len() != want {
+        return Err(want);
+    }
+    let mut it = msg.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])));
+    for row in block::rows(g, r) {
+        for x in &mut v[row.start * ncomp..row.end * ncomp] {
+            *x = it.next().unwrap_or(f64::NAN);
+        }
+    }
+    Ok(())
 }
 
 /// The replicated hydro stage's stand-in while the state is distributed: the phase steps

@@ -154,10 +154,9 @@ pub struct ThermalStage {
     partial: Vec<crate::material::Material>,
     /// During a cooling ([`ThermalStage::cool_plan`]: the particles do not move, only their
     /// energy and temperature change) the cell matter and the conduction's material per
-    /// cell of its first step, reused by the others (the same values: 2 of the 4 particle
-    /// passes of a step saved).
+    /// cell, taken once at its start and used by every step (the same values: 2 of the 4
+    /// particle passes of a step saved).
     held: Option<std::sync::Arc<(transfer::CellMatter, Vec<u16>)>>,
-    hold: bool,
 }
 
 /// Fill levels of partial cells, 8 per octave: down to a fill of 2⁻²⁰ ≈ 1e-6.
@@ -221,7 +220,7 @@ impl ThermalStage {
         use crate::thermal::adi::BoundaryCondition;
         let amb: Vec<f64> = params.domain.iter().chain(std::iter::once(&params.surface)).filter(|b| **b != BoundaryCondition::Insulated).map(|b| b.ambient()).collect();
         let env = (!amb.is_empty()).then(|| [amb.iter().cloned().fold(f64::INFINITY, f64::min), amb.iter().cloned().fold(f64::NEG_INFINITY, f64::max)]);
-        ThermalStage { cond, props, env, halvings: 0, partial: Vec::new(), held: None, hold: false }
+        ThermalStage { cond, props, env, halvings: 0, partial: Vec::new(), held: None }
     }
 
     pub fn new(s: &Scene) -> Result<ThermalStage, String> {
@@ -254,10 +253,31 @@ impl ThermalStage {
 
     /// The steps `dts` one after the other, on the whole grid or (`ds`) the rank's box.
     fn cool_plan(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
-        self.hold = true;
+        if dts.is_empty() {
+            return Ok(0);
+        }
+        let g = ds.as_ref().map_or_else(|| st.grid.clone(), |d| d.grid().clone());
+        self.held = Some(std::sync::Arc::new(self.matter(&g, st)));
         let r = self.cool_plan_held(st, dts, ds);
-        (self.hold, self.held) = (false, None);
+        self.held = None;
         r
+    }
+
+    /// The cell matter of the particles on grid `g` and the material each cell conducts
+    /// with (partial cells: their fill's share of k, [`conduction_material`]).
+    fn matter(&mut self, g: &Grid, st: &State) -> (transfer::CellMatter, Vec<u16>) {
+        let nm = st.materials.len();
+        if self.partial.len() != nm * (FILL_LEVELS + 1) {
+            self.partial = partial_materials(&st.materials).unwrap_or_default();
+        }
+        let cm = transfer::cell_matter(g, &st.particles, nm);
+        let cmat = if self.partial.is_empty() {
+            cm.material.clone()
+        } else {
+            let fill = transfer::cell_fill(g, &st.particles);
+            cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect()
+        };
+        (cm, cmat)
     }
 
     fn cool_plan_held(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
@@ -364,27 +384,10 @@ impl ThermalStage {
     /// bounds (see [`ThermalStage::step_on`]) changes nothing and returns why (the same on
     /// every rank).
     fn attempt(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<Option<String>, StageError> {
-        // partial cells conduct with their fill's share of k (`conduction_material`)
-        let nm = st.materials.len();
-        if self.partial.len() != nm * (FILL_LEVELS + 1) {
-            self.partial = partial_materials(&st.materials).unwrap_or_default();
-        }
-        let held = match self.held.clone().filter(|h| self.hold && h.0.mass.len() == g.cells()) {
+        // held over a cooling's steps (the particles do not move), else taken now
+        let held = match self.held.clone() {
             Some(h) => h,
-            None => {
-                let cm = transfer::cell_matter(g, &st.particles, nm);
-                let cmat = if self.partial.is_empty() {
-                    cm.material.clone()
-                } else {
-                    let fill = transfer::cell_fill(g, &st.particles);
-                    cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect()
-                };
-                let h = std::sync::Arc::new((cm, cmat));
-                if self.hold {
-                    self.held = Some(h.clone());
-                }
-                h
-            }
+            None => std::sync::Arc::new(self.matter(g, st)),
         };
         let (cm, cmat) = (&held.0, &held.1);
         let mats: &[crate::material::Material] = if self.partial.is_empty() { &st.materials } else { &self.partial };
