@@ -53,7 +53,22 @@
 //! (the force is linear in the displacement error). Or the step cap, reported as not
 //! converged.
 //!
-//! Residual error (nodal form, reported, not a stop criterion): with ω² the last
+//! Noise floor (nodal form): the scheme's own noise — the split/merge remap of particles
+//! that straddle cells, the viscosity — keeps a floor of out-of-balance motion. A smooth
+//! thermal load (the relaxation before a dynamic pulse that follows a deposition-only
+//! one) has a small peak kinetic energy, and the floor can sit above `tolerance` × that
+//! peak: on the default scene at 1.6 mm the kinetic energy stayed at 1.2e-8 of its peak
+//! and the residual stress estimate (below) at 1.9–2.4 kPa from step 2,000 to step
+//! 19,672. So the relaxation also ends, reported as `stalled`, when the residual energy
+//! estimate has stopped falling: from the first step it is under [`STALL_GUARD`] of its
+//! peak in this relaxation (a stress error under 1 % of its peak), in windows of
+//! [`STALL_WINDOW`] damping times, once the lowest estimate of a window is above
+//! [`STALL_FACTOR`] times the lowest of the window before (a critically damped mode
+//! loses all but e^(−20) of its energy in a window: a relaxation that still converges
+//! falls far more than 4×). That case now ends after 641 steps (2.3 s against 61 s),
+//! residual estimate 4.8 kPa.
+//!
+//! Residual error (nodal form, reported; a stop criterion only as the noise floor): with ω² the last
 //! Rayleigh quotient (`slowest_omega_rad_s`, unbounded by the damping range), the energy
 //! still to be released is estimated as the node kinetic energy plus ½ Σ |F|²/M' / ω²
 //! (the strain energy of the out-of-balance force were it all in a mode of frequency ω;
@@ -155,9 +170,22 @@ pub struct Relaxation {
     pub residual_stress_Pa: f64,
     /// False if the step cap ended it.
     pub converged: bool,
+    /// True if the noise-floor rule ended it (module doc, "Noise floor"): converged as far
+    /// as the scheme's noise allows, not to `tolerance`.
+    #[serde(default)]
+    pub stalled: bool,
     /// Wall-clock time (s).
     pub wall_s: f64,
 }
+
+/// Noise-floor rule (module doc): the window, in damping times (τ at the window's start).
+pub const STALL_WINDOW: f64 = 20.0;
+/// Noise-floor rule: the lowest residual energy estimate of a window must fall below
+/// this fraction of the lowest of the window before, or the relaxation has stalled.
+pub const STALL_FACTOR: f64 = 0.25;
+/// Noise-floor rule: it applies only once the residual energy estimate is below this
+/// fraction of its peak in the relaxation (a stress error of √ of it, 1 %, of its peak).
+pub const STALL_GUARD: f64 = 1e-4;
 
 /// Largest adaptive damping time over the default one: the adaptive damping follows
 /// modes down to 1/100 of the fundamental frequency (slower ones stay overdamped).
@@ -827,6 +855,17 @@ fn carried<'a>(stages: &'a mut [&mut dyn Stage]) -> Option<&'a mut NodeMomentum>
     stages.iter_mut().find_map(|s| s.carried_nodes())
 }
 
+/// A window of the noise-floor rule (module doc, "Noise floor"): its start and length in
+/// pseudo-time (s), the lowest residual energy estimate of the window before (J; at the
+/// first window, the estimate at its start) and of this one so far.
+#[derive(Clone, Copy)]
+struct Window {
+    start: f64,
+    len: f64,
+    before: f64,
+    low: f64,
+}
+
 /// The damped steps of [`relax`] until equilibrium or the step cap.
 fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut Relaxation, e_scale: f64) -> Result<(), String> {
     let mut ke = 0.0;
@@ -838,13 +877,17 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
     let force_tol = q.tolerance.sqrt();
     let (mut tau, mut dt_prev) = (q.damping_time, 0.0);
     let mut w2_seen = 0.0;
+    // the noise-floor rule: the residual energy estimate's peak, the current window (from
+    // the first step the estimate is under STALL_GUARD of its peak) and whether it stalled
+    let (mut res_peak, mut window, mut stalled) = (0.0f64, None::<Window>, false);
     loop {
         ke_peak = ke_peak.max(ke);
         force_peak = force_peak.max(force);
         let at_rest = ke <= q.tolerance * ke_peak || ke_peak <= 1e-15 * e_scale;
         let balanced = !out.nodal || force <= force_tol * force_peak;
-        if out.pseudo_time_s >= q.damping_time && at_rest && balanced {
+        if out.pseudo_time_s >= q.damping_time && ((at_rest && balanced) || stalled) {
             out.converged = true;
+            out.stalled = !(at_rest && balanced);
             break;
         }
         if out.steps >= q.max_steps {
@@ -886,14 +929,29 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
             }
             let f = (-dt / tau).exp();
             let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
-            let (before, f2) = (c.kinetic(), c.force2.clone());
-            let [before, f2] = r.sum([before, f2]);
+            let (before, f2, f2m) = (c.kinetic(), c.force2.clone(), c.force2_mass.clone());
+            let [before, f2, f2m] = r.sum([before, f2, f2m]);
             let c = r.carried().ok_or("quasi-static relaxation: the carried node velocities went away")?;
             c.damp(f);
             let after = c.kinetic();
             [ke] = r.sum([after]);
             out.damping_work_J += before * (1.0 - f * f);
             force = f2.sqrt();
+            if w2_seen > 0.0 {
+                let res = ke + 0.5 * f2m / w2_seen;
+                res_peak = res_peak.max(res);
+                let now = out.pseudo_time_s + dt;
+                if let Some(w) = window.as_mut() {
+                    w.low = w.low.min(res);
+                    if now - w.start >= w.len {
+                        // a window without a 1/STALL_FACTOR fall of the lowest estimate
+                        stalled = w.low > STALL_FACTOR * w.before;
+                        *w = Window { start: now, len: STALL_WINDOW * tau, before: w.low, low: res };
+                    }
+                } else if res <= STALL_GUARD * res_peak {
+                    window = Some(Window { start: now, len: STALL_WINDOW * tau, before: res, low: res });
+                }
+            }
         } else {
             let removed = damp_counted(&mut st.particles, dt, q.damping_time, &|i| r.counted(i));
             let [removed, k] = r.sum([removed, kinetic(&st.particles, &|i| r.counted(i))]);
@@ -1163,5 +1221,44 @@ mod tests {
                 q.damping_time
             );
         }
+    }
+
+    /// The noise-floor rule: on the heated body, the default tolerance ends by the
+    /// relative rule (not `stalled`, 1022 steps, as before the rule); a tolerance no
+    /// relaxation reaches (1e-30 of the peak kinetic energy) ends `stalled`, long before
+    /// the step cap, further relaxed than the relative rule leaves it (measured: 3969
+    /// steps, kinetic energy 4.5e-10 of its peak, residual estimate 67 against 276 Pa;
+    /// the deviators moved by 3.9e-3 of their largest magnitude meanwhile — the slow
+    /// modes that the estimate does not see, README, Known limitations).
+    #[test]
+    fn a_stalled_relaxation_ends_at_its_noise_floor() {
+        let (st0, cs, tau) = heated_body();
+        let run = |tolerance: f64| {
+            let mut st = st0.clone();
+            let mut hydro = make(&st0.materials, &st0.grid).unwrap();
+            hydro.set_cache(cs.clone());
+            let q = QuasiStatic { damping_time: tau, tolerance, max_steps: 100_000, max_retries: 8 };
+            let r = relax(&mut st, &mut [&mut hydro], &q).unwrap();
+            (r, st)
+        };
+        let (a, sa) = run(1e-8);
+        let (b, sb) = run(1e-30);
+        assert!(a.converged && !a.stalled, "{a:?}");
+        assert!(b.converged && b.stalled, "{b:?}");
+        assert!(b.steps > a.steps && b.steps < 20_000, "{} steps vs {}", b.steps, a.steps);
+        assert!(b.residual_stress_Pa < a.residual_stress_Pa, "{b:?}");
+        let (sa, sb) = (sa.particles.strength.as_ref().unwrap(), sb.particles.strength.as_ref().unwrap());
+        let mut worst = 0.0f64;
+        for k in 0..6 {
+            let scale = sa.s[k].iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            for (x, y) in sa.s[k].iter().zip(&sb.s[k]) {
+                worst = worst.max((x - y).abs() / scale);
+            }
+        }
+        eprintln!(
+            "noise floor: tolerance 1e-8 {} steps (residual {:.3e} Pa), 1e-30 stalled after {} steps (residual {:.3e} Pa, kinetic energy {:.2e} of its peak); deviator difference {worst:.2e} of its largest",
+            a.steps, a.residual_stress_Pa, b.steps, b.residual_stress_Pa, b.final_ke_ratio
+        );
+        assert!(b.final_ke_ratio < 1e-8, "went further than the relative rule: {b:?}");
     }
 }
