@@ -1,6 +1,7 @@
 //! Building the stages of the plan: hydro (with the strength hook when strength runs),
 //! spall damage, and heat conduction with the particle ↔ grid energy exchange.
 
+use rayon::prelude::*;
 use super::stage::{DtLimit, FieldId, Stage, StageError, State};
 use super::transfer;
 use super::Plan;
@@ -153,10 +154,19 @@ pub struct ThermalStage {
     /// [`conduction_material`]); built for the state's material count.
     partial: Vec<crate::material::Material>,
     /// During a cooling ([`ThermalStage::cool_plan`]: the particles do not move, only their
-    /// energy and temperature change) the cell matter and the conduction's material per
-    /// cell, taken once at its start and used by every step (the same values: 2 of the 4
-    /// particle passes of a step saved).
-    held: Option<std::sync::Arc<(transfer::CellMatter, Vec<u16>)>>,
+    /// energy and temperature change) the cell matter, the conduction's material per cell
+    /// and the particles' cell overlaps, taken once at its start and used by every step
+    /// (the same values and bits: 2 of the 4 particle passes of a step saved, the other
+    /// two without the box–cell intersection, one of them in parallel).
+    held: Option<std::sync::Arc<Held>>,
+}
+
+/// What a cooling's steps share ([`ThermalStage::held`]).
+struct Held {
+    cm: transfer::CellMatter,
+    cmat: Vec<u16>,
+    /// The particles' cell overlaps (None outside a cooling: the particles move).
+    table: Option<transfer::OverlapTable>,
 }
 
 /// Fill levels of partial cells, 8 per octave: down to a fill of 2⁻²⁰ ≈ 1e-6.
@@ -257,7 +267,8 @@ impl ThermalStage {
             return Ok(0);
         }
         let g = ds.as_ref().map_or_else(|| st.grid.clone(), |d| d.grid().clone());
-        self.held = Some(std::sync::Arc::new(self.matter(&g, st)));
+        let (cm, cmat) = self.matter(&g, st);
+        self.held = Some(std::sync::Arc::new(Held { cm, cmat, table: Some(transfer::OverlapTable::new(&g, &st.particles)) }));
         let r = self.cool_plan_held(st, dts, ds);
         self.held = None;
         r
@@ -387,11 +398,18 @@ impl ThermalStage {
         // held over a cooling's steps (the particles do not move), else taken now
         let held = match self.held.clone() {
             Some(h) => h,
-            None => std::sync::Arc::new(self.matter(g, st)),
+            None => {
+                let (cm, cmat) = self.matter(g, st);
+                std::sync::Arc::new(Held { cm, cmat, table: None })
+            }
         };
-        let (cm, cmat) = (&held.0, &held.1);
+        let (cm, cmat) = (&held.cm, &held.cmat);
+        let table = held.table.as_ref().filter(|t| t.len() == st.particles.len());
         let mats: &[crate::material::Material] = if self.partial.is_empty() { &st.materials } else { &self.partial };
-        let t_old = transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass);
+        let t_old = match table {
+            Some(t) => t.cell_average(g.cells(), &st.particles, &st.particles.temperature, &cm.mass),
+            None => transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass),
+        };
         // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de_of = |c: usize, t_new: f64| {
             let m = cm.material[c];
@@ -428,7 +446,11 @@ impl ThermalStage {
         };
         let (de, dtc, info) = match ds {
             None => {
-                let (lo, hi) = (0..g.cells()).filter(|&c| cm.material[c] != transfer::VACUUM).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(t_old[c]), b.max(t_old[c])));
+                let (lo, hi) = (0..g.cells())
+                    .into_par_iter()
+                    .filter(|&c| cm.material[c] != transfer::VACUUM)
+                    .fold(|| (f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(t_old[c]), b.max(t_old[c])))
+                    .reduce(|| (f64::INFINITY, f64::NEG_INFINITY), |(a, b), (c, d)| (a.min(c), b.max(d)));
                 let mut t_new = t_old.clone();
                 let info = match self.cond.step(&mut t_new, &cm.density, &cmat, mats, dt) {
                     Ok(i) => i,
@@ -438,8 +460,8 @@ impl ThermalStage {
                 if let Some((c, t)) = outside(&mut t_new.iter().cloned().enumerate(), b) {
                     return Ok(Some(name(c, t, b)));
                 }
-                let de: Vec<f64> = (0..g.cells()).map(|c| de_of(c, t_new[c])).collect();
-                let dtc: Vec<f64> = t_new.iter().zip(&t_old).map(|(a, b)| a - b).collect();
+                let de: Vec<f64> = (0..g.cells()).into_par_iter().map(|c| de_of(c, t_new[c])).collect();
+                let dtc: Vec<f64> = t_new.par_iter().zip(&t_old).map(|(a, b)| a - b).collect();
                 (de, dtc, info)
             }
             Some(ds) => {
@@ -479,13 +501,21 @@ impl ThermalStage {
                 (de, dtc, info)
             }
         };
-        transfer::add_cell_energy(g, &mut st.particles, &cm.mass, &de);
         st.boundary_energy_loss += info.boundary_loss;
         // particles take the new cell temperature shift
-        let p = &mut st.particles;
-        for i in 0..p.len() {
-            if let Some([a, b, c]) = g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
-                p.temperature[i] += dtc[g.idx(a, b, c)];
+        match table {
+            Some(t) => {
+                t.add_cell_energy(&mut st.particles, &cm.mass, &de);
+                t.add_centre_shift(&mut st.particles.temperature, &dtc);
+            }
+            None => {
+                transfer::add_cell_energy(g, &mut st.particles, &cm.mass, &de);
+                let p = &mut st.particles;
+                for i in 0..p.len() {
+                    if let Some([a, b, c]) = g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
+                        p.temperature[i] += dtc[g.idx(a, b, c)];
+                    }
+                }
             }
         }
         Ok(None)

@@ -56,6 +56,123 @@ pub fn overlaps(g: &Grid, p: &Particles, i: usize, out: &mut [(usize, f64); 8]) 
     m
 }
 
+/// The overlaps of every particle's box with the cells of a grid (compressed rows), for
+/// transfers repeated while the particles stay put — the steps of a cooling, whose two
+/// transfers a step (the cell temperatures, the energy change back) would otherwise
+/// intersect every box with the cells again. Built in parallel; [`OverlapTable::cell_average`]
+/// adds in store order and [`OverlapTable::add_cell_energy`] computes each particle as
+/// [`add_cell_energy`] does, so both give the bits of the functions they replace.
+#[derive(Clone, Debug, Default)]
+pub struct OverlapTable {
+    /// Row of particle i: `start[i]..start[i + 1]`.
+    start: Vec<u32>,
+    /// Cell of each overlap.
+    cell: Vec<u32>,
+    /// Overlap volume (m³).
+    vol: Vec<f64>,
+    /// Cell of the particle's centre (`Grid::cell_of`), or `u32::MAX` outside.
+    centre: Vec<u32>,
+}
+
+impl OverlapTable {
+    /// The overlaps of the particles `p` with the cells of `g`.
+    pub fn new(g: &Grid, p: &Particles) -> OverlapTable {
+        const CH: usize = 4096;
+        let parts: Vec<(Vec<u8>, Vec<u32>, Vec<f64>, Vec<u32>)> = (0..p.len().div_ceil(CH))
+            .into_par_iter()
+            .map(|k| {
+                let r = k * CH..((k + 1) * CH).min(p.len());
+                let (mut cnt, mut cell, mut vol, mut centre) = (Vec::with_capacity(r.len()), Vec::with_capacity(r.len()), Vec::with_capacity(r.len()), Vec::with_capacity(r.len()));
+                let mut ov = [(0usize, 0.0f64); 8];
+                for i in r {
+                    let n = overlaps(g, p, i, &mut ov);
+                    cnt.push(n as u8);
+                    for &(c, v) in &ov[..n] {
+                        cell.push(c as u32);
+                        vol.push(v);
+                    }
+                    centre.push(g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]).map_or(u32::MAX, |[a, b, c]| g.idx(a, b, c) as u32));
+                }
+                (cnt, cell, vol, centre)
+            })
+            .collect();
+        let total: usize = parts.iter().map(|x| x.1.len()).sum();
+        let mut t = OverlapTable { start: Vec::with_capacity(p.len() + 1), cell: Vec::with_capacity(total), vol: Vec::with_capacity(total), centre: Vec::with_capacity(p.len()) };
+        t.start.push(0);
+        for (cnt, cell, vol, centre) in parts {
+            for n in cnt {
+                let last = *t.start.last().unwrap_or(&0);
+                t.start.push(last + n as u32);
+            }
+            t.cell.extend(cell);
+            t.vol.extend(vol);
+            t.centre.extend(centre);
+        }
+        t
+    }
+
+    /// Particles the table was built for.
+    pub fn len(&self) -> usize {
+        self.centre.len()
+    }
+
+    /// Whether it holds no particle.
+    pub fn is_empty(&self) -> bool {
+        self.centre.is_empty()
+    }
+
+    /// [`cell_average`] of `q` over the table's particles `p` on `nc` cells.
+    pub fn cell_average(&self, nc: usize, p: &Particles, q: &[f64], cell_mass: &[f64]) -> Vec<f64> {
+        let mut s = vec![0.0; nc];
+        for i in 0..self.len() {
+            let vol = p.volume(i);
+            for o in self.start[i] as usize..self.start[i + 1] as usize {
+                s[self.cell[o] as usize] += q[i] * p.mass[i] * self.vol[o] / vol;
+            }
+        }
+        s.par_iter_mut().zip(cell_mass.par_iter()).for_each(|(x, &m)| {
+            if m > 0.0 {
+                *x /= m
+            } else {
+                *x = 0.0
+            }
+        });
+        s
+    }
+
+    /// [`add_cell_energy`] over the table's particles `p` (in parallel; nothing returned).
+    pub fn add_cell_energy(&self, p: &mut Particles, cell_mass: &[f64], e_cell: &[f64]) {
+        let Particles { h, mass, e, .. } = p;
+        let (h, mass) = (&*h, &*mass);
+        e.par_chunks_mut(4096).enumerate().for_each(|(k, ec)| {
+            for (j, ei) in ec.iter_mut().enumerate() {
+                let i = k * 4096 + j;
+                let vol = h[0][i] * h[1][i] * h[2][i];
+                let mut de = 0.0;
+                for o in self.start[i] as usize..self.start[i + 1] as usize {
+                    let c = self.cell[o] as usize;
+                    if e_cell[c] != 0.0 && cell_mass[c] > 0.0 {
+                        de += e_cell[c] * (mass[i] * self.vol[o] / vol) / cell_mass[c];
+                    }
+                }
+                if de != 0.0 {
+                    *ei += de / mass[i];
+                }
+            }
+        });
+    }
+
+    /// Each particle's `t` shifted by `dt_cell` of the cell its centre lies in (none
+    /// outside the grid).
+    pub fn add_centre_shift(&self, t: &mut [f64], dt_cell: &[f64]) {
+        t.par_iter_mut().zip(self.centre.par_iter()).for_each(|(t, &c)| {
+            if c != u32::MAX {
+                *t += dt_cell[c as usize];
+            }
+        });
+    }
+}
+
 /// Volume fraction of each cell of `g` covered by the particles' boxes (Σ overlap volume
 /// over the cell volume: 1 in a full cell, a few % in the skin cell of a body face that
 /// lies just past a cell face). Adds in store order, so it is one rank's bits on a box
@@ -218,6 +335,67 @@ mod tests {
         p.temperature.push(300.0);
         let _ = g;
         p
+    }
+    /// The overlap table's transfers give the bits of the functions they replace, on
+    /// particles straddling up to 8 cells, lying in one, or partly outside the grid, on a
+    /// box grid of a larger one (`Grid::first`), with more particles than one build chunk.
+    #[test]
+    fn overlap_table_transfers_are_the_direct_ones_bit_for_bit() {
+        let mut g = Grid::new([0.0; 3], [0.5e-3, 0.4e-3, 0.6e-3], [7, 6, 5]);
+        g.first = [3, 0, 2];
+        let mut p = Particles::default();
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..5000 {
+            let x: [f64; 3] = std::array::from_fn(|a| (g.first[a] as f64 + (g.n[a] as f64 + 1.0) * rnd() - 0.5) * g.dx[a]);
+            let h = if i % 3 == 0 { 0.2 } else { 0.9 };
+            let q = one(&g, x, h * g.dx[0], 1e-6 * (1.0 + rnd()));
+            p.body.push(0);
+            p.material.push(0);
+            for a in 0..3 {
+                p.x[a].push(q.x[a][0]);
+                p.h[a].push(h * g.dx[a]);
+                p.u[a].push(0.0);
+            }
+            p.mass.push(q.mass[0]);
+            p.rho.push(q.rho[0]);
+            p.e.push(1e5 * rnd());
+            p.p.push(0.0);
+            p.c.push(0.0);
+            p.temperature.push(300.0 + 500.0 * rnd());
+        }
+        let t = OverlapTable::new(&g, &p);
+        assert_eq!(t.len(), p.len());
+        let cm = cell_matter(&g, &p, 1);
+        let a = cell_average(&g, &p, &p.temperature, &cm.mass);
+        let b = t.cell_average(g.cells(), &p, &p.temperature, &cm.mass);
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let e_cell: Vec<f64> = (0..g.cells()).map(|c| if c % 5 == 0 { 0.0 } else { 1e-3 * (c as f64 - 40.0) }).collect();
+        let (mut p1, mut p2) = (p.clone(), p.clone());
+        add_cell_energy(&g, &mut p1, &cm.mass, &e_cell);
+        t.add_cell_energy(&mut p2, &cm.mass, &e_cell);
+        assert!(p1.e.iter().zip(&p2.e).all(|(x, y)| x.to_bits() == y.to_bits()));
+        assert!(p1.e.iter().zip(&p.e).filter(|(x, y)| x != y).count() > 4000, "energy moved");
+        let dtc: Vec<f64> = (0..g.cells()).map(|c| 0.5 * c as f64).collect();
+        let mut t2 = p.temperature.clone();
+        t.add_centre_shift(&mut t2, &dtc);
+        let (mut inside, mut outside) = (0, 0);
+        for i in 0..p.len() {
+            match g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
+                Some([x, y, z]) => {
+                    inside += 1;
+                    assert_eq!(t2[i].to_bits(), (p.temperature[i] + dtc[g.idx(x, y, z)]).to_bits());
+                }
+                None => {
+                    outside += 1;
+                    assert_eq!(t2[i], p.temperature[i]);
+                }
+            }
+        }
+        assert!(inside > 1000 && outside > 100, "{inside} inside, {outside} outside");
     }
     #[test]
     fn overlap_weights_sum_to_volume_and_energy_is_conserved() {
