@@ -165,8 +165,8 @@ pub struct ThermalStage {
 struct Held {
     cm: transfer::CellMatter,
     cmat: Vec<u16>,
-    /// The particles' cell overlaps (None outside a cooling: the particles move).
-    table: Option<transfer::OverlapTable>,
+    /// The particles' cell overlaps.
+    table: transfer::OverlapTable,
 }
 
 /// Fill levels of partial cells, 8 per octave: down to a fill of 2⁻²⁰ ≈ 1e-6.
@@ -267,16 +267,16 @@ impl ThermalStage {
             return Ok(0);
         }
         let g = ds.as_ref().map_or_else(|| st.grid.clone(), |d| d.grid().clone());
-        let (cm, cmat) = self.matter(&g, st);
-        self.held = Some(std::sync::Arc::new(Held { cm, cmat, table: Some(transfer::OverlapTable::new(&g, &st.particles)) }));
+        self.held = Some(std::sync::Arc::new(self.matter(&g, st)));
         let r = self.cool_plan_held(st, dts, ds);
         self.held = None;
         r
     }
 
-    /// The cell matter of the particles on grid `g` and the material each cell conducts
-    /// with (partial cells: their fill's share of k, [`conduction_material`]).
-    fn matter(&mut self, g: &Grid, st: &State) -> (transfer::CellMatter, Vec<u16>) {
+    /// The cell matter of the particles on grid `g`, the material each cell conducts
+    /// with (partial cells: their fill's share of k, [`conduction_material`]) and the
+    /// particles' cell overlaps.
+    fn matter(&mut self, g: &Grid, st: &State) -> Held {
         let nm = st.materials.len();
         if self.partial.len() != nm * (FILL_LEVELS + 1) {
             self.partial = partial_materials(&st.materials).unwrap_or_default();
@@ -288,7 +288,7 @@ impl ThermalStage {
             let fill = transfer::cell_fill(g, &st.particles);
             cm.material.iter().zip(&fill).map(|(&m, &f)| conduction_material(m, f, nm)).collect()
         };
-        (cm, cmat)
+        Held { cm, cmat, table: transfer::OverlapTable::new(g, &st.particles) }
     }
 
     fn cool_plan_held(&mut self, st: &mut State, dts: &[f64], ds: Option<&mut Distributed>) -> Result<usize, StageError> {
@@ -397,19 +397,12 @@ impl ThermalStage {
     fn attempt(&mut self, g: &Grid, st: &mut State, dt: f64, ds: Option<&Distributed>) -> Result<Option<String>, StageError> {
         // held over a cooling's steps (the particles do not move), else taken now
         let held = match self.held.clone() {
-            Some(h) => h,
-            None => {
-                let (cm, cmat) = self.matter(g, st);
-                std::sync::Arc::new(Held { cm, cmat, table: None })
-            }
+            Some(h) if h.table.len() == st.particles.len() => h,
+            _ => std::sync::Arc::new(self.matter(g, st)),
         };
-        let (cm, cmat) = (&held.cm, &held.cmat);
-        let table = held.table.as_ref().filter(|t| t.len() == st.particles.len());
+        let (cm, cmat, table) = (&held.cm, &held.cmat, &held.table);
         let mats: &[crate::material::Material] = if self.partial.is_empty() { &st.materials } else { &self.partial };
-        let t_old = match table {
-            Some(t) => t.cell_average(g.cells(), &st.particles, &st.particles.temperature, &cm.mass),
-            None => transfer::cell_average(g, &st.particles, &st.particles.temperature, &cm.mass),
-        };
+        let t_old = table.cell_average(g.cells(), &st.particles, &st.particles.temperature, &cm.mass);
         // energy change per cell: the heat content ρV ∫Cp dT of its material
         let de_of = |c: usize, t_new: f64| {
             let m = cm.material[c];
@@ -503,21 +496,8 @@ impl ThermalStage {
         };
         st.boundary_energy_loss += info.boundary_loss;
         // particles take the new cell temperature shift
-        match table {
-            Some(t) => {
-                t.add_cell_energy(&mut st.particles, &cm.mass, &de);
-                t.add_centre_shift(&mut st.particles.temperature, &dtc);
-            }
-            None => {
-                transfer::add_cell_energy(g, &mut st.particles, &cm.mass, &de);
-                let p = &mut st.particles;
-                for i in 0..p.len() {
-                    if let Some([a, b, c]) = g.cell_of([p.x[0][i], p.x[1][i], p.x[2][i]]) {
-                        p.temperature[i] += dtc[g.idx(a, b, c)];
-                    }
-                }
-            }
-        }
+        table.add_cell_energy(&mut st.particles, &cm.mass, &de);
+        table.add_centre_shift(&mut st.particles.temperature, &dtc);
         Ok(None)
     }
 }

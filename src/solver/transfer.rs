@@ -130,13 +130,7 @@ impl OverlapTable {
                 s[self.cell[o] as usize] += q[i] * p.mass[i] * self.vol[o] / vol;
             }
         }
-        s.par_iter_mut().zip(cell_mass.par_iter()).for_each(|(x, &m)| {
-            if m > 0.0 {
-                *x /= m
-            } else {
-                *x = 0.0
-            }
-        });
+        per_mass(&mut s, cell_mass);
         s
     }
 
@@ -147,14 +141,8 @@ impl OverlapTable {
         e.par_chunks_mut(4096).enumerate().for_each(|(k, ec)| {
             for (j, ei) in ec.iter_mut().enumerate() {
                 let i = k * 4096 + j;
-                let vol = h[0][i] * h[1][i] * h[2][i];
-                let mut de = 0.0;
-                for o in self.start[i] as usize..self.start[i + 1] as usize {
-                    let c = self.cell[o] as usize;
-                    if e_cell[c] != 0.0 && cell_mass[c] > 0.0 {
-                        de += e_cell[c] * (mass[i] * self.vol[o] / vol) / cell_mass[c];
-                    }
-                }
+                let rows = self.start[i] as usize..self.start[i + 1] as usize;
+                let de = energy_share(rows.map(|o| (self.cell[o] as usize, self.vol[o])), mass[i], h[0][i] * h[1][i] * h[2][i], cell_mass, e_cell);
                 if de != 0.0 {
                     *ei += de / mass[i];
                 }
@@ -258,14 +246,8 @@ pub fn add_cell_energy_counted(g: &Grid, p: &mut Particles, cell_mass: &[f64], e
     let mut ov = [(0usize, 0.0f64); 8];
     let mut given = 0.0;
     for i in 0..p.len() {
-        let vol = p.volume(i);
         let n = overlaps(g, p, i, &mut ov);
-        let mut de = 0.0;
-        for &(c, v) in &ov[..n] {
-            if e_cell[c] != 0.0 && cell_mass[c] > 0.0 {
-                de += e_cell[c] * (p.mass[i] * v / vol) / cell_mass[c];
-            }
-        }
+        let de = energy_share(ov[..n].iter().copied(), p.mass[i], p.volume(i), cell_mass, e_cell);
         if de != 0.0 {
             p.e[i] += de / p.mass[i];
             if counted(i) {
@@ -274,6 +256,20 @@ pub fn add_cell_energy_counted(g: &Grid, p: &mut Particles, cell_mass: &[f64], e
         }
     }
     given
+}
+
+/// The energy (J) a particle of mass `m` (kg) and box volume `vol` (m³) takes from the
+/// cells it overlaps (`ov`: cell, overlap volume m³): its mass share of each cell's
+/// `e_cell` (cells without mass or energy give none).
+#[inline]
+fn energy_share(ov: impl Iterator<Item = (usize, f64)>, m: f64, vol: f64, cell_mass: &[f64], e_cell: &[f64]) -> f64 {
+    let mut de = 0.0;
+    for (c, v) in ov {
+        if e_cell[c] != 0.0 && cell_mass[c] > 0.0 {
+            de += e_cell[c] * (m * v / vol) / cell_mass[c];
+        }
+    }
+    de
 }
 
 /// Mass-weighted cell average of a per-particle quantity (0 in vacuum).
@@ -287,6 +283,12 @@ pub fn cell_average(g: &Grid, p: &Particles, q: &[f64], cell_mass: &[f64]) -> Ve
             s[c] += q[i] * p.mass[i] * v / vol;
         }
     }
+    per_mass(&mut s, cell_mass);
+    s
+}
+
+/// Cell sums of mass-weighted values divided by the cell masses (0 in cells without mass).
+fn per_mass(s: &mut [f64], cell_mass: &[f64]) {
     s.par_iter_mut().zip(cell_mass.par_iter()).for_each(|(x, &m)| {
         if m > 0.0 {
             *x /= m
@@ -294,7 +296,6 @@ pub fn cell_average(g: &Grid, p: &Particles, q: &[f64], cell_mass: &[f64]) -> Ve
             *x = 0.0
         }
     });
-    s
 }
 
 /// Cell maximum of a per-particle quantity over the particles whose centre is in the cell
