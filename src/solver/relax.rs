@@ -855,6 +855,13 @@ fn carried<'a>(stages: &'a mut [&mut dyn Stage]) -> Option<&'a mut NodeMomentum>
     stages.iter_mut().find_map(|s| s.carried_nodes())
 }
 
+/// The mechanical energy still to be released (J; module doc, "Residual error"): the node
+/// kinetic energy `ke` plus ½ Σ|F|²/M' (`force2_mass`) over the slowest ω² seen (none
+/// without an ω² yet).
+fn residual_energy(ke: f64, force2_mass: f64, w2: f64) -> f64 {
+    ke + if w2 > 0.0 { 0.5 * force2_mass / w2 } else { 0.0 }
+}
+
 /// A window of the noise-floor rule (module doc, "Noise floor"): its start and length in
 /// pseudo-time (s), the lowest residual energy estimate of the window before (J; at the
 /// first window, the estimate at its start) and of this one so far.
@@ -938,7 +945,7 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
             out.damping_work_J += before * (1.0 - f * f);
             force = f2.sqrt();
             if w2_seen > 0.0 {
-                let res = ke + 0.5 * f2m / w2_seen;
+                let res = residual_energy(ke, f2m, w2_seen);
                 res_peak = res_peak.max(res);
                 let now = out.pseudo_time_s + dt;
                 if let Some(w) = window.as_mut() {
@@ -967,8 +974,7 @@ fn relax_loop<R: Relaxed>(st: &mut State, r: &mut R, q: &QuasiStatic, out: &mut 
         let v = [c.force2_mass.clone(), c.modulus_volume[0].clone(), c.modulus_volume[1].clone()];
         let [force2_mass, mv, vol] = r.sum(v);
         out.slowest_omega_rad_s = w2_seen.sqrt();
-        let strain = if w2_seen > 0.0 { 0.5 * force2_mass / w2_seen } else { 0.0 };
-        out.residual_energy_J = ke + strain;
+        out.residual_energy_J = residual_energy(ke, force2_mass, w2_seen);
         if vol > 0.0 {
             out.residual_stress_Pa = (2.0 * out.residual_energy_J * (mv / vol) / vol).sqrt();
         }
